@@ -6,8 +6,9 @@ random time in [6, 6 + --spread] s, i.e. at a random step phase after the CPG
 start-up; the episode runs 3 s past the push). The learner persists over the
 episodes of one seed. Reported per seed: the falls (1/0 per push), the number of
 falls before the first survived push, the fall rate over the pushes after it,
-and the largest learned offsets queried. ``--mode open_loop`` runs the same
-pushes without any learning (the "untrained robot" fall rate).
+and the largest learned offsets queried. ``--mode learned`` learns alongside the
+analytic controller (the Fig. 4 / Fig. 5 mode); ``--mode open_loop`` or
+``analytic`` runs the same pushes without any learning (the baselines).
 ``--quiet S`` then walks S seconds without pushes with the trained model
 (learning on; ``--frozen``: off) and reports whether it fell.
 
@@ -30,7 +31,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, default=10, help="independent learners")
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--spread", type=float, default=0.9, help="push time range after 6 s, s")
-    parser.add_argument("--mode", default="learned_only", choices=("learned_only", "open_loop"))
+    parser.add_argument("--mode", default="learned_only", choices=("learned_only", "learned", "open_loop", "analytic"))
     parser.add_argument("--params", default="{}", help="JSON object of LearnerParams overrides")
     parser.add_argument("--quiet", type=float, default=0.0, help="then walk this long unpushed, s")
     parser.add_argument("--frozen", action="store_true", help="no learning during the quiet walk")

@@ -51,12 +51,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def _stack(mode: str, step_x: float, ramp_time: float | None):
     from orchestrator.inproc import InProcessStack
-    from services.motion.cpg import CPGParams
 
     key = (mode, step_x, ramp_time)
     if key not in _STACKS:
-        cpg = CPGParams() if ramp_time is None else CPGParams(ramp_time=ramp_time)
-        _STACKS[key] = InProcessStack(mode=mode, step_size=(step_x, 0.0, 0.0), cpg=cpg, learning=False)
+        _STACKS[key] = InProcessStack.from_env(mode, step_x, ramp_time)
     return _STACKS[key]
 
 

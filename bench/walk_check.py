@@ -10,7 +10,7 @@
   steps after start-up + 2 s) minus the command.
 
 ``--ramp-time`` overrides CPGParams.ramp_time (the start-up robustness check:
-1.0). Episodes run in a pool of at most 2 processes.
+1.0); BIPED_CPG / BIPED_CAPTURE_STEP override parameters as for the services. Episodes run in a pool of at most 2 processes.
 
     biped bench walk_check --json
     biped bench walk_check --modes analytic,open_loop --ramp-time 1.0 --step-sizes "" --json
@@ -43,12 +43,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def episode(job: tuple) -> dict:
     mode, step_x, ramp_time, seed, duration = job
     from orchestrator.inproc import InProcessStack
-    from services.motion.cpg import CPGParams
 
     key = (mode, step_x, ramp_time)
     if key not in _STACKS:
-        cpg = CPGParams() if ramp_time is None else CPGParams(ramp_time=ramp_time)
-        _STACKS[key] = InProcessStack(mode=mode, step_size=(step_x, 0.0, 0.0), cpg=cpg, learning=False)
+        _STACKS[key] = InProcessStack.from_env(mode, step_x, ramp_time)
     stack = _STACKS[key]
     rec = stack.episode(seed, duration)
     tr = rec.truth

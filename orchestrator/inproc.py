@@ -12,7 +12,7 @@ services (orchestrator.trial, orchestrator.campaign_runner).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -28,6 +28,7 @@ from services.learning.learner import LearnerParams, WalkLearner
 from services.learning.service import LearningNode, step_ends
 from services.motion.cpg import CPGParams
 from services.motion.service import MotionNode
+from services.runtime.params import params_from_env
 
 
 def wire(msg):
@@ -53,6 +54,17 @@ class InProcessStack:
         self.learning_node = LearningNode(self.learner_params, self.learner.models)
         self.command = WalkCommand(tick=0, t=0.0, mode=self.mode, step_size=list(self.step_size),
                                    learning=self.learning)
+
+    @classmethod
+    def from_env(cls, mode: str, step_x: float = 0.0, ramp_time: float | None = None,
+                 learning: bool = False) -> "InProcessStack":
+        """A stack whose CPG and capture-step parameters honour BIPED_CPG / BIPED_CAPTURE_STEP like the
+        services do; ``ramp_time`` (s) overrides CPGParams.ramp_time."""
+        cpg = params_from_env(CPGParams, "BIPED_CPG")
+        if ramp_time is not None:
+            cpg = replace(cpg, ramp_time=ramp_time)
+        return cls(mode=mode, step_size=(step_x, 0.0, 0.0), cpg=cpg, learning=learning,
+                   capture=params_from_env(CaptureStepParams, "BIPED_CAPTURE_STEP"))
 
     def _learn(self, job) -> None:
         """The update the service's worker would make, synchronously."""
@@ -82,7 +94,7 @@ class InProcessStack:
             if step is not None:
                 rec.steps.append(step)
                 self._learn(self.learning_node.step_job(step, self.command))
-            targets = wire(self.motion.tick(frame, self.command, plan, offsets))
+            targets = wire(self.motion.tick(frame, self.command, plan, offsets, state))
             fall = self.plant.advance(np.asarray(targets.positions))
             rec.truth.append(self.plant.ground_truth())
             if fall is not None:

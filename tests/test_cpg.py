@@ -167,3 +167,48 @@ def test_lift_gives_clearance():
             left, right = (ankle_from_leg(leg_from_joints(q[s : s + 6]))[2] for s in (0, 6))
             heights.append(abs(left - right))
     assert max(heights) > 0.025
+
+
+def _world_ankle_and_sole(q, side, pitch):
+    """Ankle position and foot rotation of one leg in the world for a trunk pitched by ``pitch`` (rad)."""
+    leg = leg_from_joints(q[6 * side : 6 * side + 6])
+    hip = [0.0, HIP_Y if side == 0 else -HIP_Y, 0.0]
+    rho, psi, f_roll, f_pitch = leg[1], leg[3], leg[4], leg[5]
+    foot = rz(psi) @ rx(rho) @ ry(f_pitch) @ rx(f_roll - rho)
+    return ry(pitch) @ (ankle_from_leg(leg) + hip), ry(pitch) @ foot
+
+
+def test_tilt_compensation_keeps_swing_foot_in_world_frame():
+    """A trunk tipped forward by 0.2 rad mid-swing: the swing foot keeps its world position and stays
+    flat; the support leg does not change; without an attitude (open loop) nothing changes."""
+    params = CPGParams(sway=0.0, tilt_deadband=0.0, tilt_reference_tau=1e6)
+    calm, tipped, blind = CPG(params), CPG(params), CPG(params)
+    lean = params.lean_pitch
+    while calm.time < 7.0 or not 0.4 < (calm.phase % np.pi) / np.pi < 0.6:
+        q_calm = calm.step(DT, attitude=(lean, 0.0))
+        tilt = 0.2 if calm.time > 7.0 else 0.0
+        q_tipped = tipped.step(DT, attitude=(lean + tilt, 0.0))
+        q_blind = blind.step(DT)
+    sw = 1 if calm.support == "left" else 0
+    ankle_calm, foot_calm = _world_ankle_and_sole(q_calm, sw, lean)
+    ankle_tipped, foot_tipped = _world_ankle_and_sole(q_tipped, sw, lean + 0.2)
+    assert np.allclose(ankle_tipped, ankle_calm, atol=1e-6)
+    assert np.allclose(foot_tipped, foot_calm, atol=1e-6)
+    sup = 1 - sw
+    assert np.allclose(q_tipped[6 * sup : 6 * sup + 6], q_calm[6 * sup : 6 * sup + 6])
+    assert np.allclose(q_blind, q_calm)
+    assert tipped.tilt[sw, 0] == pytest.approx(0.2)
+
+
+def test_tilt_compensation_fades_on_the_support_leg():
+    params = CPGParams(tilt_deadband=0.0, tilt_reference_tau=1e6)
+    cpg = CPG(params)
+    while cpg.time < 7.0 or not 0.4 < (cpg.phase % np.pi) / np.pi < 0.6:
+        cpg.step(DT, attitude=(params.lean_pitch + (0.1 if cpg.time > 7.0 else 0.0), 0.0))
+    sw, idx = (1 if cpg.support == "left" else 0), cpg.step_index
+    while cpg.step_index == idx:
+        cpg.step(DT, attitude=(params.lean_pitch + 0.1, 0.0))
+    assert cpg.tilt[sw, 0] == pytest.approx(0.1)  # held through touchdown
+    for _ in range(15):
+        cpg.step(DT, attitude=(params.lean_pitch + 0.1, 0.0))
+    assert abs(cpg.tilt[sw, 0]) < 0.1 * np.exp(-0.15 / params.tilt_fade) * 1.01

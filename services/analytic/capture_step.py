@@ -61,8 +61,8 @@ min_step_time       s      0.25   step_time limits (swing must fit; no stalling)
 max_step_time       s      0.70
 law                 --     kinem. "kinematic" (``kinematic_step``, the robot
                                   default) or "lipm" (``capture_step`` alone)
-com_offset_x        m      0.013  CoM rest point ahead of the foot frame
-                                  (kinematic law; calibrated: no drift in place)
+com_offset_x        m      0.017  CoM rest point ahead of the foot frame
+                                  (kinematic law; calibrated: ~no drift in place)
 com_offset_y        m      0.0    lateral one, towards the swing side (plan_for)
 exchange_lag        s      0.08   estimator exchange after the CPG's (kinematic)
 sagittal_gain       --     0.5    footstep gain on the momentum step deviation
@@ -71,12 +71,7 @@ push_threshold      m      0.03   deviation where push_gain takes over
 kinematic_max_...   m      0.25   kinematic_max_step_x, kinematic_min_step_time
                     s      0.20   (0.20 s): max_step_x, min_step_time of the
                                   kinematic law (the LIPM values are kept for
-                                  law = "lipm"); in the trunk frame, so they
-                                  cover the forward tilt after a push
-tilt_gain           --     0.5    footstep += tilt_gain leg_length
-                                  sin(pitch - nominal_pitch) (plan_for)
-nominal_pitch       rad    0.05   trunk pitch of the undisturbed gait
-leg_length          m      0.37   hip-ankle distance for the tilt term
+                                  law = "lipm")
 ==================  =====  =====  =============================================
 Derived: ``omega = sqrt(C)``; ``lateral_apex`` alpha, the closest lateral
 distance of the CoM to the support foot on the in-place limit cycle.
@@ -183,7 +178,7 @@ class CaptureStepParams:
     min_step_time: float = 0.25
     max_step_time: float = 0.70
     law: str = "kinematic"
-    com_offset_x: float = 0.013
+    com_offset_x: float = 0.017
     com_offset_y: float = 0.0
     exchange_lag: float = 0.08
     sagittal_gain: float = 0.5
@@ -191,9 +186,6 @@ class CaptureStepParams:
     push_threshold: float = 0.03
     kinematic_max_step_x: float = 0.25
     kinematic_min_step_time: float = 0.20
-    tilt_gain: float = 0.5
-    nominal_pitch: float = 0.05
-    leg_length: float = 0.37
 
     @property
     def omega(self) -> float:

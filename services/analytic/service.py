@@ -7,8 +7,6 @@ CaptureStepParams overrides). See README.md.
 
 from __future__ import annotations
 
-import numpy as np
-
 from interfaces import FootstepPlan, StateEstimate, WalkCommand, keys
 from services.analytic.capture_step import CaptureStepInput, CaptureStepParams, plan_step
 from services.runtime import RuntimeConfig, Service
@@ -23,12 +21,8 @@ def plan_for(est: StateEstimate, command: WalkCommand, params: CaptureStepParams
                                       y=est.com[1] - side * params.com_offset_y, v_y=est.com_vel[1],
                                       support=est.support, elapsed=est.time_in_step,
                                       step_x=sx, step_y=sy, step_yaw=syaw), params)
-    fx = p.footstep_x
-    if params.law == "kinematic" and params.tilt_gain:
-        fx = float(np.clip(fx + params.tilt_gain * params.leg_length * np.sin(est.pitch - params.nominal_pitch),
-                           -params.kinematic_max_step_x, params.kinematic_max_step_x))
     return FootstepPlan(tick=est.tick, t=est.t, support=est.support,
-                        footstep=[fx, p.footstep_y, p.footstep_yaw],
+                        footstep=[p.footstep_x, p.footstep_y, p.footstep_yaw],
                         time_remaining=max(0.0, p.time_remaining), zmp_offset=[p.zmp_x, p.zmp_y],
                         saturated=p.saturated)
 

@@ -47,6 +47,16 @@ lean           trunk lean (pitch, roll in the project convention): ankle
                targets are rotated about the trunk origin into the leaning
                trunk frame and the feet counter-rotated, so footsteps and
                flat feet hold in the upright heading frame
+tilt           swing-foot tilt compensation (closed-loop modes): the swing
+               leg is mapped with lean + e, where e is the measured trunk
+               attitude minus its slow mean (``tilt_reference_tau``), less
+               ``tilt_deadband``, times ``tilt_gain``; so after a push, when
+               the whole robot rotates about the support toe, the swing foot
+               still lands at its footstep in the heading frame and flat
+               (uncompensated, placed in the trunk frame, it touched down
+               early and short). e follows the attitude in the swing window,
+               is held through the final double support and fades with
+               ``tilt_fade`` once the leg supports
 =============  ==============================================================
 
 Start-up: the first output is ``plant.sim.biped_sim.standing_pose()`` (for the
@@ -75,14 +85,25 @@ stand_time      1.0       s           standing before stepping
 ramp_time       4.0       s           1-3 s ramps fell sideways in the sim
                                       (lateral roll resonance near the stride
                                       frequency)
-max_step_x      0.25      m           (capture steps after pushes, in the trunk
-                                      frame, i.e. also covering its forward
-                                      tilt; the open
+max_step_x      0.25      m           (capture steps after pushes; the open
                                       loop uses <= 0.06) also min_step_y
                                       0.09, max_step_y 0.2 m,
                                       max_step_yaw 0.3 rad
 max_foot_speed  1.0       m/s         cap of foot-offset rates (command jumps
                                       late in a step); max_yaw_speed 4 rad/s
+tilt_gain       1.0, 0.0  1           tilt compensation gain (pitch, roll);
+                                      roll off: pushes here are sagittal and
+                                      roll feedback was not measured
+tilt_reference  3.0       s           tilt_reference_tau: the tilt error is
+                                      taken from a low-pass of the measured
+                                      attitude (not the commanded lean): a
+                                      steady offset is no error
+tilt_deadband   0.03      rad         error ignored; 0-0.02 let quiet walking
+                                      fall into a backward-walking mode
+tilt_max        0.35      rad         clip of the compensated tilt error
+tilt_fade       0.03      s           time constant of the support-leg fade
+                                      (0.3 s: 3.5 N s pushes 65 % survived,
+                                      0.07 s: 95 %)
 ==============  ========  ==========  ==========================================
 """
 
@@ -119,6 +140,11 @@ class CPGParams:
     max_step_yaw: float = 0.3
     max_foot_speed: float = 1.0
     max_yaw_speed: float = 4.0
+    tilt_gain: tuple[float, float] = (1.0, 0.0)
+    tilt_deadband: float = 0.03
+    tilt_reference_tau: float = 3.0
+    tilt_max: float = 0.35
+    tilt_fade: float = 0.03
 
 
 def _cosine(u: float) -> float:
@@ -144,6 +170,8 @@ class CPG:
         self.time_in_step = 0.0
         self.time = 0.0
         self.offsets = np.zeros((2, 3))  # per leg (left, right): ankle x, y (m), hip yaw (rad) vs nominal
+        self.tilt = np.zeros((2, 2))  # per leg: compensated tilt error (pitch, roll), rad
+        self.tilt_reference: np.ndarray | None = None  # slow mean of the measured attitude, rad
 
     @property
     def support(self) -> str:
@@ -155,11 +183,17 @@ class CPG:
         u = min(max((self.time - p.stand_time) / max(p.ramp_time, 1e-9), 0.0), 1.0)
         return u * u * (3.0 - 2.0 * u)
 
-    def step(self, dt: float, footstep=None, time_remaining: float | None = None) -> np.ndarray:
-        """Advance by ``dt`` s and return the 12 joint targets (rad, JOINT_NAMES order)."""
+    def step(self, dt: float, footstep=None, time_remaining: float | None = None,
+             attitude: tuple[float, float] | None = None) -> np.ndarray:
+        """Advance by ``dt`` s and return the 12 joint targets (rad, JOINT_NAMES order).
+
+        ``attitude``: measured trunk (pitch, roll), rad, for the swing-foot tilt
+        compensation; None (open loop) keeps the compensation at zero.
+        """
         p = self.params
         self.time += dt
         g = self.gain()
+        self._update_tilt(dt, attitude)
         if self.time > p.stand_time:
             in_step = self.phase % np.pi
             rate = np.pi * p.step_freq
@@ -221,6 +255,23 @@ class CPG:
         c0, c1 = _cosine(u0), _cosine(u1)
         self.offsets[sw] += np.clip((td - self.offsets[sw]) * (c1 - c0) / (1.0 - c0), -cap, cap)
 
+    def _update_tilt(self, dt: float, attitude: tuple[float, float] | None) -> None:
+        """Swing leg: follow the tilt error in the swing window, hold it after; support leg: fade it out."""
+        p = self.params
+        sup, sw = (0, 1) if self.phase < np.pi else (1, 0)
+        self.tilt[sup] *= np.exp(-dt / max(p.tilt_fade, 1e-9))
+        if attitude is None:
+            self.tilt[sw] *= np.exp(-dt / max(p.tilt_fade, 1e-9))
+            return
+        attitude = np.asarray(attitude, dtype=float)
+        if self.tilt_reference is None:
+            self.tilt_reference = attitude.copy()
+        self.tilt_reference += (attitude - self.tilt_reference) * min(dt / max(p.tilt_reference_tau, 1e-9), 1.0)
+        if _swing_u(self.phase % np.pi / np.pi, 0.5 * p.double_support) > 0.0:
+            error = attitude - self.tilt_reference
+            error = np.sign(error) * np.maximum(np.abs(error) - p.tilt_deadband, 0.0)
+            self.tilt[sw] = np.clip(np.asarray(p.tilt_gain) * error, -p.tilt_max, p.tilt_max)
+
     def lean(self) -> tuple[float, float]:
         """Current trunk lean (pitch, roll) in rad: ramped in over the stand time."""
         p = self.params
@@ -231,12 +282,7 @@ class CPG:
     def _joints(self, g: float) -> np.ndarray:
         """Abstract legs from offsets + lift + sway + lean, mapped to joint targets and clipped."""
         p = self.params
-        pitch, roll = self.lean()
-        cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
-        # upright (heading) frame -> trunk frame of a trunk leaning by (pitch, roll): Rx(roll) Ry(-pitch)
-        unlean = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]]) @ np.array(
-            [[cp, 0.0, -sp], [0.0, 1.0, 0.0], [sp, 0.0, cp]]
-        )
+        lean = self.lean()
         d = 0.5 * p.double_support
         s = (self.phase % np.pi) / np.pi
         lift = g * p.lift * np.sin(np.pi * _swing_u(s, d))
@@ -245,15 +291,23 @@ class CPG:
         q = np.empty(12)
         ell = self._leg_len
         for leg in (0, 1):
+            pitch, roll = lean[0] + self.tilt[leg, 0], lean[1] + self.tilt[leg, 1]
             x, y, yaw = self.offsets[leg]
             upright = self._hips[leg] + [x, y, -np.sqrt(max(ell * ell - x * x - y * y, 1e-6))]
-            abstract = leg_from_ankle(unlean @ upright - self._hips[leg], yaw)
+            abstract = leg_from_ankle(_unlean(pitch, roll) @ upright - self._hips[leg], yaw)
             abstract[0] += lift if leg == sw else 0.0
             abstract[1] += sway
             abstract[4] = roll
             abstract[5] = -pitch
             q[6 * leg : 6 * leg + 6] = joints_from_leg(abstract)
         return np.clip(q, self._lower, self._upper)
+
+
+def _unlean(pitch: float, roll: float) -> np.ndarray:
+    """Rotation from the upright (heading) frame to a trunk leaning by (pitch, roll): Rx(roll) Ry(-pitch)."""
+    cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    return np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]]) @ np.array(
+        [[cp, 0.0, -sp], [0.0, 1.0, 0.0], [sp, 0.0, cp]])
 
 
 def _swing_u(s: float, d: float) -> float:

@@ -9,6 +9,10 @@ learned        FootstepPlan.footstep + dS                       FootstepPlan.tim
 learned_only   S~ + nominal separation + dS                     nominal remaining + dT
 =============  ==============================================  =====================
 
+In the modes driven by the analytic plan the CPG also gets the estimated trunk
+attitude (StateEstimate) for its swing-foot tilt compensation; open_loop and
+learned_only stay free of state feedback, as in the paper.
+
 A plan made for the other support foot (estimation and CPG disagree for a tick
 or two around the exchange) is not used: the CPG then steps to S~, the last
 valid command of the open-loop kind.
@@ -20,10 +24,15 @@ from interfaces import FootstepPlan, LearnedOffsets, WalkCommand
 
 MODE_INPUTS: dict[str, tuple[str, ...]] = {
     "open_loop": (),
-    "analytic": ("plan",),
-    "learned": ("plan", "offsets"),
+    "analytic": ("plan", "state"),
+    "learned": ("plan", "offsets", "state"),
     "learned_only": ("offsets",),
 }
+
+
+def uses_attitude(mode: str) -> bool:
+    """Whether the CPG compensates the measured trunk tilt in this mode."""
+    return "state" in MODE_INPUTS[mode]
 
 
 def commanded_footstep(command: WalkCommand, support: str, separation: float) -> tuple[float, float, float]:

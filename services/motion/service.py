@@ -2,6 +2,7 @@
 
 Inputs per tick k (lockstep join; which are required depends on the mode, see
 modes.MODE_INPUTS): SensorFrame (the clock, always), FootstepPlan (analytic),
+StateEstimate (trunk attitude for the tilt compensation, analytic and learned),
 LearnedOffsets (learning). Latched: WalkCommand. A new SensorFrame episode
 (after a Reset) restarts the CPG with its start-up ramp.
 
@@ -12,13 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from interfaces import FootstepPlan, JointTargets, LearnedOffsets, SensorFrame, WalkCommand, keys
+from interfaces import FootstepPlan, JointTargets, LearnedOffsets, SensorFrame, StateEstimate, WalkCommand, keys
 from services.motion.cpg import CPG, CPGParams
-from services.motion.modes import MODE_INPUTS, footstep_and_timing
 from interfaces.robot import CONTROL_DT
+from services.motion.modes import MODE_INPUTS, footstep_and_timing, uses_attitude
 from services.runtime import RuntimeConfig, Service
 from services.runtime.params import params_from_env
-
 
 
 class MotionNode:
@@ -33,13 +33,16 @@ class MotionNode:
         return (np.pi - self.cpg.phase % np.pi) / (np.pi * self.cpg.params.step_freq)
 
     def tick(self, frame: SensorFrame, command: WalkCommand, plan: FootstepPlan | None = None,
-             offsets: LearnedOffsets | None = None) -> JointTargets:
+             offsets: LearnedOffsets | None = None, state: StateEstimate | None = None) -> JointTargets:
         if frame.episode != self.episode:
             self.episode = frame.episode
             self.cpg.reset()
         footstep, timing = footstep_and_timing(command, self.cpg.support, self.nominal_remaining(),
                                                self.cpg.params.hip_width, plan, offsets)
-        q = self.cpg.step(CONTROL_DT, footstep, timing)
+        attitude = None
+        if state is not None and uses_attitude(command.mode) and state.episode == frame.episode:
+            attitude = (state.pitch, state.roll)
+        q = self.cpg.step(CONTROL_DT, footstep, timing, attitude)
         return JointTargets(tick=frame.tick, t=frame.t, positions=q.tolist(), phase=float(self.cpg.phase),
                             support=self.cpg.support)
 
@@ -52,9 +55,9 @@ def serve(config: RuntimeConfig) -> None:
     latched = {"command": WalkCommand(tick=0, t=0.0, mode="open_loop")}
     join = svc.on_tick(
         {"sensors": (keys.sensors(robot), SensorFrame), "plan": (keys.footstep(robot), FootstepPlan),
-         "offsets": (keys.offsets(robot), LearnedOffsets)},
+         "offsets": (keys.offsets(robot), LearnedOffsets), "state": (keys.state(robot), StateEstimate)},
         lambda tick, msgs: out.put(node.tick(msgs["sensors"], latched["command"], msgs.get("plan"),
-                                             msgs.get("offsets"))),
+                                             msgs.get("offsets"), msgs.get("state"))),
         trigger="sensors", required=["sensors"],
     )
 
