@@ -90,6 +90,27 @@ def test_learner_starts_at_zero_and_learns_a_longer_step_where_it_leaned_forward
     assert dx > 0.01 and dy == 0.0 and dt == 0.0
 
 
+def test_quiet_steps_pull_the_learned_offset_back_to_zero():
+    """A correction learned on pushed steps (|G| large) decays on quiet steps (|G| < quiet_band) seen at the
+    same inputs, instead of being held there for ever (the update rule alone is an integrator)."""
+    learner = WalkLearner(LearnerParams(dimensions=("sagittal",), theta_source="com", eta=0.5))
+    s = features(0.1, 0.5, 0.0, 0.0, "left", 0.2, (0.0, 0.0, 0.0), learner.params)
+    run_steps(learner, 6, 0.0, 0.0)
+    samples = [s] * 20
+    pushed = end(0.1, 0.5, P.h * np.tan(0.1), P.h * 0.5, 0.0, 0.0)
+    learner.step_end(samples, pushed, end(0.0, 0.0, 0.05, 0.0, 0.11, 0.11))
+    learned = query(learner.models, s, learner.params)[0]
+    assert learned > 0.02
+    # the same trunk state, but the step now catches it: G ~ 0 -> quiet step
+    xi = G.capture_point_at_step_end(pushed, "com", P)
+    caught = end(0.1, 0.5, P.h * np.tan(0.1), P.h * 0.5, xi - learner.xi_ref["sagittal"], 0.0)
+    for _ in range(5):
+        grads = learner.step_end(samples, caught, end(0.0, 0.0, 0.05, 0.0, 0.11, 0.11))
+    assert abs(G.step_gradient(caught, learner.xi_ref["sagittal"], "com", P)[0]) < P.quiet_band
+    assert 0.0 <= query(learner.models, s, learner.params)[0] < 0.5 * learned
+    assert grads["sagittal"] < 0.0  # the relaxation target -W
+
+
 def test_saved_models_round_trip_and_carry_versions(tmp_path):
     learner = WalkLearner(LearnerParams())
     run_steps(learner, 8, 0.05, 0.2)

@@ -35,6 +35,13 @@ the old foot. Both plug into the same G.
 Lateral: the same in the *outward* frame (+ = toward the side of the swing foot
 that just landed), so one learner serves both feet; S~ = foot separation + S~_y.
 
+Quiet steps: the update rule W += eta G holds whatever W is where G ~ 0, so a
+correction learned on pushed states and generalised by the broad receptive
+fields to quiet ones would stay there (measured: with the analytic controller
+the sagittal offset saturated and quiet walking fell on 10 of 10 seeds). On a
+step with |G| < quiet_band the target is therefore -W(x_i) (W relaxes to zero
+where nothing happens), as for the timing below.
+
 Timing (s): stepping earlier is what catches a push early in a step, in either
 direction. G_T = -k_T max(0, |G| - deadband) over the larger of the sagittal and
 lateral errors: a step with a large capture error should have come sooner; on
@@ -66,6 +73,7 @@ class GradientParams:
     ref_gate: float = 0.02  # m, steps with |xi_E - xi_ref| above this are "pushed": no reference update
     timing_gain: float = 1.5  # s/m, k_T
     timing_deadband: float = 0.02  # m
+    quiet_band: float = 0.02  # m, steps with |G| below this are "quiet": W relaxes to zero there (G_i = -W(x_i))
 
     @property
     def omega(self) -> float:

@@ -38,6 +38,10 @@ and the fall (the falling step itself ends in no step event and teaches
 nothing) move W by a step correction of the size a push needs (0.05 - 0.15 m;
 at eta 0.15 and 0.08 m one update moved W by at most 0.012 m, and the robot
 fell on nearly every push).
+Alongside the analytic controller (``learned``, 4 N s pushes, ``bench
+learn-probe --mode learned``): eta 0.4 made things worse (56 % falls vs 39 %
+analytic), eta 0.15 is neutral (38 %); see gradient.py for the quiet-step
+relaxation without which the sagittal learner broke quiet walking.
 This module is pure (numpy in, numpy out); the service runs ``WalkLearner``
 off the control path and queries copies of its models.
 """
@@ -158,6 +162,8 @@ class WalkLearner:
             W = model.predict_many(X)[:, 0]
             if name == "timing":
                 g = np.array([G.timing_gradient(g_x, g_y, w, gp) for w in W])
+            elif abs(grads[name]) < gp.quiet_band:
+                g = -W
             else:
                 g = np.full(len(W), grads[name])
             grads[name] = float(np.mean(g))
