@@ -174,3 +174,19 @@ def test_the_falling_step_teaches_a_longer_step():
     g, _ = G.step_gradient(sagittal, 0.0, learner.params.theta_source, learner.params.gradient)
     assert len(samples) == 1 and g == learner.params.gradient.max_step  # clipped, but it does learn
     assert node.fall_job(FallEvent(tick=6, t=0.06, reason="tilt", episode=2), cmd) is None  # another episode
+
+
+def test_reference_ignores_steps_that_do_not_walk_the_command():
+    """Walking forward, the start-up ramp's short steps must not set the reference (else G asks for longer
+    steps on every steady step): only steps with |S_E - S~| < ref_gate count."""
+    learner = WalkLearner(LearnerParams(dimensions=("sagittal",), theta_source="com"))
+    lateral = end(0.0, 0.0, 0.05, 0.0, 0.11, 0.11)
+    for _ in range(10):  # ramp: steps of 0.01 m while 0.06 m is commanded, capture point of the slow gait
+        learner.step_end([], end(0.0, 0.0, 0.01, 0.0, 0.01, 0.06), lateral)
+    assert learner.n_reference["sagittal"] == 0 and learner.n_updates == 0
+    for _ in range(10):  # steady: the command is walked
+        learner.step_end([], end(0.0, 0.0, 0.03, 0.3, 0.06, 0.06), lateral)
+    xi = G.capture_point_at_step_end(end(0.0, 0.0, 0.03, 0.3, 0.06, 0.06), "com", P)
+    assert learner.xi_ref["sagittal"] == pytest.approx(xi, abs=1e-9)
+    g, _ = G.step_gradient(end(0.0, 0.0, 0.03, 0.3, 0.06, 0.06), learner.xi_ref["sagittal"], "com", P)
+    assert abs(g) < 1e-9

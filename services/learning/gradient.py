@@ -14,8 +14,11 @@ foot would have to be for the body to come to rest above it. The step put the ne
 foot at S_E, so xi_E - S_E is the capture point relative to the new foot: positive
 means the body keeps falling forward over it, the step was too short by about that
 much. On the unperturbed limit cycle this quantity is not zero (walking needs the
-CoM to move on), so the reference is its running mean over unpushed steps
-xi_ref, and the step-size command S~ enters the same way::
+CoM to move on), so the reference is its running mean xi_ref over unpushed
+steps that walk the command (|S_E - S~| < ref_gate: walking forward, the
+start-up ramp's short steps would otherwise set xi_ref for a slower gait and G
+would ask for longer steps on every steady step), and the step-size command S~
+enters the same way::
 
     G = (xi_E - S_E) - (xi_ref - S~)        [m]
       = (xi_E - xi_ref) - (S_E - S~)
@@ -70,7 +73,8 @@ class GradientParams:
     max_dt: float = 0.12  # s, |G_T| limit
     foot_separation: float = 0.11  # m, nominal lateral step in place
     ref_rate: float = 0.05  # 1/step, running-mean rate of xi_ref
-    ref_gate: float = 0.02  # m, steps with |xi_E - xi_ref| above this are "pushed": no reference update
+    ref_gate: float = 0.02  # m, steps with |xi_E - xi_ref| above this are "pushed": no reference update;
+    # steps with |S_E - S~| above it do not walk the command (start-up ramp, capture steps): none either
     timing_gain: float = 1.5  # s/m, k_T
     timing_deadband: float = 0.02  # m
     quiet_band: float = 0.02  # m, steps with |G| below this are "quiet": W relaxes to zero there (G_i = -W(x_i))

@@ -127,6 +127,7 @@ class WalkLearner:
         self.params = params
         self.models = {name: self._new_model(name) for name in DIMENSIONS}
         self.xi_ref = {"sagittal": 0.0, "lateral": 0.0}
+        self.n_reference = {"sagittal": 0, "lateral": 0}  # steps that set each reference
         self.n_steps = 0
         self.n_updates = 0
 
@@ -147,11 +148,13 @@ class WalkLearner:
         p, gp = self.params, self.params.gradient
         g_x, xi_x = G.step_gradient(sagittal, self.xi_ref["sagittal"], p.theta_source, gp)
         g_y, xi_y = G.step_gradient(lateral, self.xi_ref["lateral"], p.theta_source, gp)
-        self.xi_ref["sagittal"] = G.update_reference(self.xi_ref["sagittal"], xi_x, self.n_steps, gp)
-        self.xi_ref["lateral"] = G.update_reference(self.xi_ref["lateral"], xi_y, self.n_steps, gp)
+        for axis, end, xi in (("sagittal", sagittal, xi_x), ("lateral", lateral, xi_y)):
+            if abs(end.step - end.commanded) < gp.ref_gate:  # only steps that walk the command (not the ramp)
+                self.xi_ref[axis] = G.update_reference(self.xi_ref[axis], xi, self.n_reference[axis], gp)
+                self.n_reference[axis] += 1
         self.n_steps += 1
         grads = {"sagittal": g_x, "lateral": g_y}
-        if self.n_steps <= 5 or not samples:  # the first steps only set the references
+        if min(self.n_reference.values()) <= 5 or not samples:  # the first steps only set the references
             return grads
         if len(samples) > p.max_samples:
             samples = samples[:: math.ceil(len(samples) / p.max_samples)]
@@ -175,11 +178,12 @@ class WalkLearner:
 
     def state(self) -> dict:
         """Everything but the models, for the saved meta file."""
-        return {"params": asdict(self.params), "xi_ref": dict(self.xi_ref), "n_steps": self.n_steps,
-                "n_updates": self.n_updates}
+        return {"params": asdict(self.params), "xi_ref": dict(self.xi_ref), "n_reference": dict(self.n_reference),
+                "n_steps": self.n_steps, "n_updates": self.n_updates}
 
     def restore(self, state: dict, models: dict[str, LWPR]) -> None:
         self.xi_ref = dict(state["xi_ref"])
+        self.n_reference = dict(state.get("n_reference", {"sagittal": 6, "lateral": 6}))  # older files: references set
         self.n_steps = int(state["n_steps"])
         self.n_updates = int(state["n_updates"])
         self.models = dict(models)
