@@ -7,7 +7,8 @@ at the trunk CoM) at a random time in [``--push-from``, ``--push-from`` + 1) s
 (random gait phase; the time comes from a generator seeded with (--seed, i), so
 the same i gets the same push time at every J); the push is survived if the robot
 has not fallen ``--duration-after`` s later. Episodes run in a pool of at most
-``--workers`` (<= 2) processes.
+``--workers`` (<= 2) processes. BIPED_CPG / BIPED_CAPTURE_STEP override parameters as
+for the services.
 
 Result::
 
@@ -33,8 +34,6 @@ import numpy as np
 from orchestrator import gait_metrics
 from orchestrator.trial import PushSpec
 
-_STACKS: dict = {}
-
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", default="analytic", choices=["open_loop", "analytic", "learned", "learned_only"])
@@ -49,15 +48,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=2, help="processes (at most 2)")
 
 
-def _stack(mode: str, step_x: float, ramp_time: float | None):
-    from orchestrator.inproc import InProcessStack
-
-    key = (mode, step_x, ramp_time)
-    if key not in _STACKS:
-        _STACKS[key] = InProcessStack.from_env(mode, step_x, ramp_time)
-    return _STACKS[key]
-
-
 def push_time(seed: int, i: int, start: float) -> float:
     """Push time of push i, s: uniform in [start, start + 1), reproducible."""
     return start + float(np.random.default_rng([seed, i]).uniform(0.0, 1.0))
@@ -66,7 +56,9 @@ def push_time(seed: int, i: int, start: float) -> float:
 def episode(job: tuple) -> dict:
     """One pushed episode -> {"impulse", "survived", "fall_after", "steps_after"}."""
     mode, step_x, ramp_time, impulse, seed, at, after = job
-    stack = _stack(mode, step_x, ramp_time)
+    from orchestrator.inproc import bench_stack
+
+    stack = bench_stack(mode, step_x, ramp_time)
     rec = stack.episode(seed, at + after, pushes=[PushSpec(impulse, at)])
     tr = rec.truth
     t = np.array([g.t for g in tr]) - tr[0].t

@@ -26,9 +26,6 @@ import numpy as np
 
 from orchestrator import gait_metrics
 
-_STACKS: dict = {}
-
-
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modes", default="analytic", help="comma-separated modes (default %(default)s)")
     parser.add_argument("--seeds", type=int, default=10, help="in-place seeds 0..N-1")
@@ -42,12 +39,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def episode(job: tuple) -> dict:
     mode, step_x, ramp_time, seed, duration = job
-    from orchestrator.inproc import InProcessStack
+    from orchestrator.inproc import bench_stack
 
-    key = (mode, step_x, ramp_time)
-    if key not in _STACKS:
-        _STACKS[key] = InProcessStack.from_env(mode, step_x, ramp_time)
-    stack = _STACKS[key]
+    stack = bench_stack(mode, step_x, ramp_time)
     rec = stack.episode(seed, duration)
     tr = rec.truth
     t = np.array([g.t for g in tr]) - tr[0].t

@@ -13,10 +13,11 @@ services (orchestrator.trial, orchestrator.campaign_runner).
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 
-from interfaces import Push, WalkCommand, decode, encode
+from interfaces import LEARNING_MODES, Push, WalkCommand, decode, encode
 from interfaces.robot import CONTROL_DT
 from orchestrator.trial import PushSpec, Recording
 from plant.sim.biped_sim import SimConfig
@@ -89,7 +90,7 @@ class InProcessStack:
             state, step = wire(state), step and wire(step)
             plan = wire(plan_for(state, self.command, self.capture)) if self.mode in ("analytic", "learned") else None
             offsets = None
-            if self.mode in ("learned", "learned_only"):
+            if self.mode in LEARNING_MODES:
                 offsets = wire(self.learning_node.tick(state, self.command))
             if step is not None:
                 rec.steps.append(step)
@@ -99,7 +100,14 @@ class InProcessStack:
             rec.truth.append(self.plant.ground_truth())
             if fall is not None:
                 rec.fall = fall
-                if self.mode in ("learned", "learned_only"):
+                if self.mode in LEARNING_MODES:
                     self._learn(self.learning_node.fall_job(wire(fall), self.command))
                 break
         return rec
+
+
+@lru_cache(maxsize=None)
+def bench_stack(mode: str, step_x: float = 0.0, ramp_time: float | None = None) -> InProcessStack:
+    """One non-learning ``InProcessStack.from_env`` per (mode, step_x, ramp_time) and process, reused over the
+    episodes of a benchmark (each episode resets the plant, estimator and CPG)."""
+    return InProcessStack.from_env(mode, step_x, ramp_time)

@@ -41,7 +41,10 @@ that just landed), so one learner serves both feet; S~ = foot separation + S~_y.
 Quiet steps: the update rule W += eta G holds whatever W is where G ~ 0, so a
 correction learned on pushed states and generalised by the broad receptive
 fields to quiet ones would stay there (measured: with the analytic controller
-the sagittal offset saturated and quiet walking fell on 10 of 10 seeds). On a
+the sagittal offset saturated and quiet walking fell on 7 of 10 seeds:
+``biped bench learn-probe --mode learned --impulse 4.0 --seeds 10 --quiet 30
+--frozen --params '{"eta": 0.15, "dimensions": ["sagittal"], "gradient":
+{"quiet_band": 0.0}}'``). On a
 step with |G| < quiet_band the target is therefore -W(x_i) (W relaxes to zero
 where nothing happens), as for the timing below.
 
@@ -62,6 +65,10 @@ import math
 from dataclasses import dataclass
 
 from plant.fmu import pendulum_cart
+
+
+#: steps that set a reference directly (their plain mean) before the running mean takes over
+REFERENCE_STEPS = 5
 
 
 @dataclass(frozen=True)
@@ -116,7 +123,7 @@ def step_gradient(s: StepEnd, xi_ref: float, source: str, p: GradientParams) -> 
 
 def update_reference(xi_ref: float, xi: float, n_steps: int, p: GradientParams) -> float:
     """Running mean of xi_E over unpushed steps (the first steps set it directly)."""
-    if n_steps < 5:
+    if n_steps < REFERENCE_STEPS:
         return xi_ref + (xi - xi_ref) / (n_steps + 1)
     if abs(xi - xi_ref) > p.ref_gate:
         return xi_ref

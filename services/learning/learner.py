@@ -154,7 +154,7 @@ class WalkLearner:
                 self.n_reference[axis] += 1
         self.n_steps += 1
         grads = {"sagittal": g_x, "lateral": g_y}
-        if min(self.n_reference.values()) <= 5 or not samples:  # the first steps only set the references
+        if min(self.n_reference.values()) <= G.REFERENCE_STEPS or not samples:  # the first steps set the references
             return grads
         if len(samples) > p.max_samples:
             samples = samples[:: math.ceil(len(samples) / p.max_samples)]
@@ -183,7 +183,7 @@ class WalkLearner:
 
     def restore(self, state: dict, models: dict[str, LWPR]) -> None:
         self.xi_ref = dict(state["xi_ref"])
-        self.n_reference = dict(state.get("n_reference", {"sagittal": 6, "lateral": 6}))  # older files: references set
+        self.n_reference = dict(state.get("n_reference", dict.fromkeys(self.xi_ref, G.REFERENCE_STEPS + 1)))  # older: set
         self.n_steps = int(state["n_steps"])
         self.n_updates = int(state["n_updates"])
         self.models = dict(models)

@@ -98,12 +98,15 @@ tilt_reference  3.0       s           tilt_reference_tau: the tilt error is
                                       taken from a low-pass of the measured
                                       attitude (not the commanded lean): a
                                       steady offset is no error
-tilt_deadband   0.03      rad         error ignored; 0-0.02 let quiet walking
-                                      fall into a backward-walking mode
+tilt_deadband   0.03      rad         error ignored; 0 let quiet walking fall
+                                      into a backward-walking mode (so did
+                                      0.02 against the commanded lean,
+                                      before the slow reference)
 tilt_max        0.35      rad         clip of the compensated tilt error
 tilt_fade       0.03      s           time constant of the support-leg fade
-                                      (0.3 s: 3.5 N s pushes 65 % survived,
-                                      0.07 s: 95 %)
+                                      (without deadband and reference:
+                                      0.3 s: 3.5 N s pushes 65 % survived,
+                                      0.07 s: 95 %, 0.02-0.04 s: 100 %)
 ==============  ========  ==========  ==========================================
 """
 
@@ -259,9 +262,10 @@ class CPG:
         """Swing leg: follow the tilt error in the swing window, hold it after; support leg: fade it out."""
         p = self.params
         sup, sw = (0, 1) if self.phase < np.pi else (1, 0)
-        self.tilt[sup] *= np.exp(-dt / max(p.tilt_fade, 1e-9))
+        fade = np.exp(-dt / max(p.tilt_fade, 1e-9))
+        self.tilt[sup] *= fade
         if attitude is None:
-            self.tilt[sw] *= np.exp(-dt / max(p.tilt_fade, 1e-9))
+            self.tilt[sw] *= fade
             return
         attitude = np.asarray(attitude, dtype=float)
         if self.tilt_reference is None:
