@@ -10,7 +10,8 @@ and the largest learned offsets queried. ``--mode learned`` learns alongside the
 analytic controller (the Fig. 4 / Fig. 5 mode); ``--mode open_loop`` or
 ``analytic`` runs the same pushes without any learning (the baselines).
 ``--quiet S`` then walks S seconds without pushes with the trained model
-(learning on; ``--frozen``: off) and reports whether it fell.
+(learning on; ``--frozen``: off) and reports whether it fell. BIPED_CPG /
+BIPED_CAPTURE_STEP override parameters as for the services.
 
 Example::
 
@@ -57,7 +58,7 @@ def one_seed(job: tuple) -> dict:
     from orchestrator.trial import PushSpec
 
     seed, a = job
-    stack = InProcessStack(mode=a["mode"], learner_params=_params(a["params"]))
+    stack = InProcessStack.from_env(a["mode"], learning=True, learner_params=_params(a["params"]))
     peak = [0.0, 0.0, 0.0]
     node_tick = stack.learning_node.tick
 

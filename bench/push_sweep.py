@@ -17,7 +17,10 @@ Result::
      "smallest_falls_90": smallest J with rate <= 0.1 (None if none),
      "recovery_steps": {J: mean sagittal lengths (m, world x, ground truth) of the
      first 3 steps that start after the push, over the surviving pushes},
-     "fall_times": {J: mean time from push to fall, s}, ...}
+     "fall_times": {J: mean time from push to fall, s},
+     "survival_by_step_time": {J: {bin: [survived, pushes]}} with the push binned by the
+     time since the last StepEvent before it (s; the estimator reports an exchange
+     about 0.08 s after the CPG's, so bin "0.0-0.1" is the end of the CPG's step), ...}
 
     biped bench push_sweep --mode open_loop --json
     biped bench push_sweep --mode analytic --impulses 0.5,1,1.5,2,2.5,3,3.5,4 --json
@@ -65,7 +68,9 @@ def episode(job: tuple) -> dict:
     steps = gait_metrics.find_steps(np.array([g.sole_heights for g in tr]),
                                     np.array([g.left_foot for g in tr]), np.array([g.right_foot for g in tr]))
     later = [float(s[0]) for k, s in zip(steps.index, steps.length) if t[k] > at]
+    exchanges = [ev.t - tr[0].t for ev in rec.steps if ev.t - tr[0].t <= at]
     return {"impulse": impulse, "survived": rec.fall is None,
+            "time_in_step": at - exchanges[-1] if exchanges else None,
             "fall_after": None if rec.fall is None else float(rec.fall.t - tr[0].t - at),
             "steps_after": later[:3]}
 
@@ -78,10 +83,11 @@ def sweep(mode: str, impulses: list[float], pushes: int, seed: int = 0, after: f
     t0 = time.monotonic()
     with Pool(max(1, min(workers, 2))) as pool:
         results = pool.map(episode, jobs, chunksize=1)
-    per, rec_steps, fall_times = {}, {}, {}
+    per, rec_steps, fall_times, by_time = {}, {}, {}, {}
     for j in impulses:
         rs = [r for r in results if r["impulse"] == j]
         per[j] = round(sum(r["survived"] for r in rs) / len(rs), 3)
+        by_time[j] = step_time_bins(rs)
         ok = [r["steps_after"] for r in rs if r["survived"] and len(r["steps_after"]) == 3]
         rec_steps[j] = [round(float(v), 4) for v in np.mean(ok, axis=0)] if ok else None
         falls = [r["fall_after"] for r in rs if r["fall_after"] is not None]
@@ -94,9 +100,23 @@ def sweep(mode: str, impulses: list[float], pushes: int, seed: int = 0, after: f
     smallest_falls = next((j for j in sorted(impulses) if per[j] <= 0.1), None)
     return {"mode": mode, "per_impulse": per, "largest_survived_90": largest,
             "smallest_falls_90": smallest_falls, "recovery_steps": rec_steps, "fall_times": fall_times,
+            "survival_by_step_time": by_time,
             "pushes_per_impulse": pushes, "seed": seed, "ramp_time": ramp_time, "step_x": step_x,
             "push_window_s": [push_from, push_from + 1.0], "duration_after_s": after,
             "wall_time_s": round(time.monotonic() - t0, 1)}
+
+
+STEP_TIME_BINS = (0.0, 0.1, 0.2, 0.3)  # s, lower edges; the last bin is open
+
+
+def step_time_bins(results: list[dict]) -> dict[str, list[int]]:
+    """{"lo-hi": [survived, pushes]} over the push's time since the last StepEvent (s)."""
+    out: dict[str, list[int]] = {}
+    for lo, hi in zip(STEP_TIME_BINS, (*STEP_TIME_BINS[1:], None)):
+        rs = [r for r in results if r["time_in_step"] is not None and r["time_in_step"] >= lo
+              and (hi is None or r["time_in_step"] < hi)]
+        out[f"{lo:.1f}-{'' if hi is None else f'{hi:.1f}'}"] = [sum(r["survived"] for r in rs), len(rs)]
+    return out
 
 
 def run(args: argparse.Namespace) -> dict:

@@ -26,6 +26,8 @@ A campaign is a TOML file (see ``campaigns/quick.toml``)::
     [learning]                          # only for the learned modes
     eta = 0.15                          # learning rate (default: the learner's, services/learning)
     dimensions = ["sagittal", "lateral", "timing"]
+    theta_source = "trunk"              # "trunk" | "com" (default: the learner's, "com")
+    use_phase = true                    # step phase as a further input (default: the learner's, false)
 
 A fall ends the trial: the plant is reset and the campaign goes on with the
 next push after ``startup``. The impulses and delays are drawn once from
@@ -77,6 +79,8 @@ class Learning(msgspec.Struct, forbid_unknown_fields=True):
     eta: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] | None = None  # None: the learner's default
     dimensions: list[Literal["sagittal", "lateral", "timing"]] = msgspec.field(
         default_factory=lambda: ["sagittal", "lateral", "timing"])
+    theta_source: Literal["trunk", "com"] | None = None  # None: the learner's default
+    use_phase: bool | None = None  # None: the learner's default
 
 
 class Campaign(msgspec.Struct, forbid_unknown_fields=True):

@@ -13,6 +13,7 @@ it is stored as invalid, the stack is restarted, the campaign goes on.
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import queue
 import subprocess
@@ -272,6 +273,10 @@ def run_campaign(c: Campaign, pending: list[PlannedPush], store: ResultStore, ou
     extra_env = {"BIPED_LEARNING_DIMENSIONS": ",".join(c.learning.dimensions)}
     if c.learning.eta is not None:
         extra_env["BIPED_LEARNING_ETA"] = str(c.learning.eta)
+    inputs = {k: v for k, v in (("theta_source", c.learning.theta_source), ("use_phase", c.learning.use_phase))
+              if v is not None}
+    if inputs:
+        extra_env["BIPED_LEARNING"] = json.dumps(inputs)
     errors: list[BaseException] = []
     live_workers: list[Worker] = []
 

@@ -58,14 +58,14 @@ class InProcessStack:
 
     @classmethod
     def from_env(cls, mode: str, step_x: float = 0.0, ramp_time: float | None = None,
-                 learning: bool = False) -> "InProcessStack":
+                 learning: bool = False, learner_params: LearnerParams = LearnerParams()) -> "InProcessStack":
         """A stack whose CPG and capture-step parameters honour BIPED_CPG / BIPED_CAPTURE_STEP like the
         services do; ``ramp_time`` (s) overrides CPGParams.ramp_time."""
         cpg = params_from_env(CPGParams, "BIPED_CPG")
         if ramp_time is not None:
             cpg = replace(cpg, ramp_time=ramp_time)
         return cls(mode=mode, step_size=(step_x, 0.0, 0.0), cpg=cpg, learning=learning,
-                   capture=params_from_env(CaptureStepParams, "BIPED_CAPTURE_STEP"))
+                   capture=params_from_env(CaptureStepParams, "BIPED_CAPTURE_STEP"), learner_params=learner_params)
 
     def _learn(self, job) -> None:
         """The update the service's worker would make, synchronously."""
