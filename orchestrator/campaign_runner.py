@@ -260,6 +260,18 @@ class Worker:
         self.session.close()
 
 
+def learning_env(c: Campaign) -> dict[str, str]:
+    """The learning service's environment for the campaign's [learning] table (services/learning/service.py)."""
+    env = {"BIPED_LEARNING_DIMENSIONS": ",".join(c.learning.dimensions)}
+    if c.learning.eta is not None:
+        env["BIPED_LEARNING_ETA"] = str(c.learning.eta)
+    inputs = {k: v for k, v in (("theta_source", c.learning.theta_source), ("use_phase", c.learning.use_phase))
+              if v is not None}
+    if inputs:
+        env["BIPED_LEARNING"] = json.dumps(inputs)
+    return env
+
+
 def run_campaign(c: Campaign, pending: list[PlannedPush], store: ResultStore, out_dir: Path,
                  workers: int, config: RuntimeConfig | None = None) -> Progress:
     """Run ``pending`` pushes with ``workers`` stacks; rows go to ``store`` as they are measured."""
@@ -270,13 +282,7 @@ def run_campaign(c: Campaign, pending: list[PlannedPush], store: ResultStore, ou
     for block in blocks(pending, workers):
         work.put(block)
     progress = Progress(total=len(pending))
-    extra_env = {"BIPED_LEARNING_DIMENSIONS": ",".join(c.learning.dimensions)}
-    if c.learning.eta is not None:
-        extra_env["BIPED_LEARNING_ETA"] = str(c.learning.eta)
-    inputs = {k: v for k, v in (("theta_source", c.learning.theta_source), ("use_phase", c.learning.use_phase))
-              if v is not None}
-    if inputs:
-        extra_env["BIPED_LEARNING"] = json.dumps(inputs)
+    extra_env = learning_env(c)
     errors: list[BaseException] = []
     live_workers: list[Worker] = []
 

@@ -44,6 +44,7 @@ def write(tmp_path: Path, text: str) -> Path:
     (GOOD.format(count=2).replace('["open_loop"]', '["walking"]'), "modes"),  # unknown mode
     (GOOD.format(count=2).replace("settle = 2.0", "settle = 1.0"), "push.settle"),  # outcome window overlap
     (GOOD.format(count=2).replace("window = 1.5", "window = "), "syntax"),  # not TOML
+    (GOOD.format(count=2) + '[learning]\ntheta_source = "imu"\n', "learning.theta_source"),  # unknown source
 ])
 def test_malformed_campaign_names_file_key_reason(tmp_path, text, key):
     path = write(tmp_path, text)
@@ -61,6 +62,19 @@ def test_malformed_campaign_exits_2_with_one_line_and_starts_nothing(tmp_path):
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "push.impulse.values" in proc.stderr
     assert not out.exists()
+
+
+def test_learning_table_reaches_the_learning_service_environment(tmp_path):
+    from orchestrator.campaign_runner import learning_env
+    from services.learning.service import params_from_env
+
+    text = GOOD.format(count=2) + '[learning]\neta = 0.2\ndimensions = ["sagittal"]\ntheta_source = "trunk"\nuse_phase = true\n'
+    env = learning_env(cf.load(write(tmp_path, text))[0])
+    p = params_from_env(env)
+    assert (p.eta, p.dimensions, p.theta_source, p.use_phase) == (0.2, ("sagittal",), "trunk", True)
+    plain = params_from_env(learning_env(cf.load(write(tmp_path, GOOD.format(count=2)))[0]))
+    default = type(p)()
+    assert (plain.eta, plain.theta_source, plain.use_phase) == (default.eta, default.theta_source, default.use_phase)
 
 
 def test_plan_is_paired_across_modes_and_reproducible(tmp_path):

@@ -36,8 +36,8 @@ from services.runtime import RuntimeConfig, Service
 log = logging.getLogger("biped.learning")
 
 
-def params_from_env() -> LearnerParams:
-    env = os.environ
+def params_from_env(env=os.environ) -> LearnerParams:
+    """LearnerParams from BIPED_LEARNING (JSON), BIPED_LEARNING_ETA and BIPED_LEARNING_DIMENSIONS."""
     overrides = json.loads(env.get("BIPED_LEARNING", "") or "{}")
     if "BIPED_LEARNING_ETA" in env:
         overrides["eta"] = float(env["BIPED_LEARNING_ETA"])
