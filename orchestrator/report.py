@@ -6,14 +6,18 @@ Reads the ``results.sqlite`` of one campaign folder (schema in
 ``fig4_fall_probability.png``, ``fig5_after_push.png`` (only if the ``steps``
 table has rows of valid pushes that did not fall) and ``report.md`` next to it. Impulses are in N·s, step sizes
 in m (plotted in cm), trunk angles in rad (plotted in degrees). Figures are
-drawn with matplotlib's Agg canvas directly (no pyplot, no display).
+drawn with matplotlib's Agg canvas directly (no pyplot, no display). Modes of
+one campaign get the same pushes, so each mode is also compared with the one
+before it push by push (exact McNemar test).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sqlite3
 from dataclasses import dataclass
+from math import comb
 from pathlib import Path
 
 import numpy as np
@@ -263,6 +267,26 @@ def steps_to_settle(profile: StepProfile, tol: float = SETTLED_ERROR) -> int | N
 
 # ---------------------------------------------------------------- database
 
+@dataclass(frozen=True)
+class PairedFalls:
+    """Two modes on the same pushes (a paired design): how often only one of them fell."""
+
+    pairs: int  # pushes valid in both modes
+    only_first: int  # the first mode fell, the second survived
+    only_second: int
+    p_value: float  # exact two-sided McNemar (binomial) test of only_first == only_second
+
+
+def paired_falls(first: dict, second: dict) -> PairedFalls:
+    """``first``/``second``: {push key: fell}; the exact McNemar test on the pushes both have."""
+    keys = first.keys() & second.keys()
+    b = sum(1 for k in keys if first[k] and not second[k])
+    c = sum(1 for k in keys if second[k] and not first[k])
+    n = b + c
+    p = 1.0 if n == 0 else min(1.0, 2.0 * sum(comb(n, k) for k in range(min(b, c) + 1)) / 2.0 ** n)
+    return PairedFalls(len(keys), b, c, p)
+
+
 def _ordered_modes(modes) -> list[str]:
     known = [m for m in MODE_ORDER if m in modes]
     return known + sorted(m for m in modes if m not in MODE_ORDER)
@@ -292,6 +316,14 @@ def _read_repeats(db: sqlite3.Connection) -> dict[str, dict[int, list[bool]]]:
             "SELECT mode, repeat, fell FROM pushes WHERE valid = 1 ORDER BY mode, repeat, push_index"):
         out.setdefault(mode, {}).setdefault(repeat, []).append(bool(fell))
     return {m: v for m, v in out.items() if len(v) > 1}
+
+
+def _read_paired(db: sqlite3.Connection) -> dict[str, dict[tuple[int, int], bool]]:
+    """mode -> (repeat, push_index) -> fell, valid pushes only (the same key is the same push in every mode)."""
+    out: dict[str, dict[tuple[int, int], bool]] = {}
+    for mode, repeat, index, fell in db.execute("SELECT mode, repeat, push_index, fell FROM pushes WHERE valid = 1"):
+        out.setdefault(mode, {})[(repeat, index)] = bool(fell)
+    return out
 
 
 def _read_steps(db: sqlite3.Connection) -> dict[str, list[np.ndarray]]:
@@ -430,6 +462,7 @@ def write_report(out_dir: Path) -> dict:
         campaign, pushes, invalid = _read(db)
         steps = _read_steps(db)
         by_repeat = _read_repeats(db)
+        paired = _read_paired(db)
     finally:
         db.close()
     modes = _ordered_modes(set(pushes) | set(invalid))
@@ -486,6 +519,17 @@ def write_report(out_dir: Path) -> dict:
         "pushes survived.", "",
         f"![Probability to fall vs push impulse]({FIG4_NAME})", "",
     ]
+    pairs = [(a, b) for a, b in zip(fitted, fitted[1:]) if a in paired and b in paired]
+    if pairs:
+        lines += ["## Paired comparison", "",
+                  "The modes get the same pushes (impulse, time); per pair of modes, the pushes valid in both "
+                  "where only one of them fell, and the exact two-sided McNemar test of equal fall rates.", "",
+                  "| modes (A vs B) | paired pushes | only A fell | only B fell | p |", "|---|---:|---:|---:|---:|"]
+        for a, b in pairs:
+            pf = paired_falls(paired[a], paired[b])
+            lines.append(f"| {a} vs {b} | {pf.pairs} | {pf.only_first} | {pf.only_second} | {pf.p_value:.3g} |")
+            summary[b][f"paired_vs_{a}"] = dataclasses.asdict(pf)
+        lines.append("")
     if steps:
         profiles = {m: step_profile(steps[m]) for m in modes if m in steps}
         fig5 = out_dir / FIG5_NAME

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.report import (choose_bins, fall_curve, fit_logistic, step_profile, steps_to_settle,
-                                 wilson_interval, write_report)
+from orchestrator.report import (choose_bins, fall_curve, fit_logistic, paired_falls, step_profile,
+                                 steps_to_settle, wilson_interval, write_report)
 from orchestrator.results import PushResult, ResultStore
 
 TRUE_J50 = {"analytic": 1.0, "learned": 3.0}  # N·s
@@ -87,6 +87,23 @@ def test_fit_recovers_j50_with_ci(campaign):
         assert hi - lo < 0.5
         assert s["b"] == pytest.approx(SLOPE, rel=0.4)
     assert summary["learned"]["j50_ci"][0] > summary["analytic"]["j50_ci"][1]
+
+
+def test_paired_falls_exact_mcnemar():
+    pf = paired_falls({i: False for i in range(10)} | {"x": True}, {i: i < 6 for i in range(10)})
+    assert (pf.pairs, pf.only_first, pf.only_second) == (10, 0, 6)
+    assert pf.p_value == pytest.approx(2 / 2 ** 6)  # all 6 discordant pushes one way
+    assert paired_falls({1: True, 2: False}, {1: False, 2: True}).p_value == 1.0
+    assert paired_falls({1: True}, {1: True}).p_value == 1.0  # no discordant push: no evidence
+
+
+def test_report_pairs_the_modes_push_by_push(campaign):
+    out, summary = campaign
+    paired = summary["learned"]["paired_vs_analytic"]
+    assert paired["pairs"] == N_PUSHES  # the invalid pushes are not paired
+    assert paired["only_first"] > 3 * paired["only_second"] and paired["p_value"] < 1e-6  # J50 1 vs 3 N·s
+    assert summary["analytic"]["paired_vs_open_loop"]["pairs"] == N_SAFE
+    assert "| analytic vs learned | 300 |" in (out / "report.md").read_text()
 
 
 def test_invalid_rows_excluded(campaign):
