@@ -38,10 +38,17 @@ and the fall (the falling step itself ends in no step event and teaches
 nothing) move W by a step correction of the size a push needs (0.05 - 0.15 m;
 at eta 0.15 and 0.08 m one update moved W by at most 0.012 m, and the robot
 fell on nearly every push).
-Alongside the analytic controller (``learned``, 4 N s pushes, ``bench
-learn-probe --mode learned``): eta 0.4 made things worse (56 % falls vs 39 %
-analytic), eta 0.15 is neutral (38 %); see gradient.py for the quiet-step
-relaxation without which the sagittal learner broke quiet walking.
+Alongside the analytic controller (``learned``, ``bench learn-probe --mode
+learned --seeds 10``, 100 pushes each): eta 0.4 made things worse (56 % falls
+vs 39 % analytic at 4 N s), eta 0.15 is neutral with these defaults (38 %);
+with the trunk angle and the step phase (``theta_source = "trunk"``,
+``use_phase``, what the Fig. 4 and Fig. 5 campaigns set in their [learning]
+table) 35 % at 4.0 N s and 48 % at 4.5 N s (com source 56 %, trunk without
+phase 55 %, analytic 58 %), 0 % at 3.0 N s with 0/10 falls in 30 s unpushed.
+The phase input lets the model tell the pushes the analytic controller
+survives least, those in the first 0.2 s after a support exchange (``bench
+push_sweep`` ``survival_by_step_time``), from later ones. See gradient.py for the
+quiet-step relaxation without which the sagittal learner broke quiet walking.
 This module is pure (numpy in, numpy out); the service runs ``WalkLearner``
 off the control path and queries copies of its models.
 """
