@@ -24,6 +24,7 @@ from plant.sim.biped_sim import SimConfig
 from plant.sim.service import SimPlant
 from services.analytic.capture_step import CaptureStepParams
 from services.analytic.service import plan_for
+from services.estimation.estimator import EstimatorParams
 from services.estimation.service import EstimationNode
 from services.learning.learner import LearnerParams, WalkLearner
 from services.learning.service import LearningNode, step_ends
@@ -45,11 +46,12 @@ class InProcessStack:
     cpg: CPGParams = field(default_factory=CPGParams)
     capture: CaptureStepParams = field(default_factory=CaptureStepParams)
     learner_params: LearnerParams = field(default_factory=LearnerParams)
+    estimator: EstimatorParams = field(default_factory=EstimatorParams)
     learning: bool = True
 
     def __post_init__(self) -> None:
         self.plant = SimPlant(self.sim, 0)
-        self.estimation = EstimationNode()
+        self.estimation = EstimationNode(self.estimator)
         self.motion = MotionNode(self.cpg)
         self.learner = WalkLearner(self.learner_params)
         self.learning_node = LearningNode(self.learner_params, self.learner.models)
@@ -59,13 +61,14 @@ class InProcessStack:
     @classmethod
     def from_env(cls, mode: str, step_x: float = 0.0, ramp_time: float | None = None,
                  learning: bool = False, learner_params: LearnerParams = LearnerParams()) -> "InProcessStack":
-        """A stack whose CPG and capture-step parameters honour BIPED_CPG / BIPED_CAPTURE_STEP like the
-        services do; ``ramp_time`` (s) overrides CPGParams.ramp_time."""
+        """A stack whose CPG, capture-step and estimator parameters honour BIPED_CPG / BIPED_CAPTURE_STEP /
+        BIPED_ESTIMATOR like the services do; ``ramp_time`` (s) overrides CPGParams.ramp_time."""
         cpg = params_from_env(CPGParams, "BIPED_CPG")
         if ramp_time is not None:
             cpg = replace(cpg, ramp_time=ramp_time)
         return cls(mode=mode, step_size=(step_x, 0.0, 0.0), cpg=cpg, learning=learning,
-                   capture=params_from_env(CaptureStepParams, "BIPED_CAPTURE_STEP"), learner_params=learner_params)
+                   capture=params_from_env(CaptureStepParams, "BIPED_CAPTURE_STEP"), learner_params=learner_params,
+                   estimator=params_from_env(EstimatorParams, "BIPED_ESTIMATOR"))
 
     def _learn(self, job) -> None:
         """The update the service's worker would make, synchronously."""

@@ -212,3 +212,19 @@ def test_tilt_compensation_fades_on_the_support_leg():
     for _ in range(15):
         cpg.step(DT, attitude=(params.lean_pitch + 0.1, 0.0))
     assert abs(cpg.tilt[sw, 0]) < 0.1 * np.exp(-0.15 / params.tilt_fade) * 1.01
+
+
+def test_plan_of_the_old_support_is_ignored_unless_it_carries_urgency():
+    from interfaces import FootstepPlan, WalkCommand
+    from services.motion.modes import footstep_and_timing
+
+    cmd = WalkCommand(tick=0, t=0.0, mode="analytic", step_size=[0.02, 0.0, 0.0])
+    stale = FootstepPlan(tick=0, t=0.0, support="left", footstep=[0.25, -0.11, 0.0], time_remaining=0.0)  # CPG on the right already
+    step, timing = footstep_and_timing(cmd, "right", 0.4, 0.11, stale)
+    assert step == (0.02, 0.11, 0.0) and timing is None  # S~ at the nominal rate
+    step, timing = footstep_and_timing(cmd, "right", 0.4, 0.11, stale, carry_urgency=True)
+    assert step == (0.02, 0.11, 0.0) and timing == 0.0  # the new step starts at once
+    calm = FootstepPlan(tick=0, t=0.0, support="left", footstep=[0.0, -0.11, 0.0], time_remaining=0.1)
+    assert footstep_and_timing(cmd, "right", 0.4, 0.11, calm, carry_urgency=True)[1] is None
+    fresh = FootstepPlan(tick=0, t=0.0, support="right", footstep=[0.1, 0.11, 0.0], time_remaining=0.2)
+    assert footstep_and_timing(cmd, "right", 0.4, 0.11, fresh, carry_urgency=True) == ((0.1, 0.11, 0.0), 0.2)

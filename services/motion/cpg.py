@@ -107,6 +107,10 @@ tilt_fade       0.03      s           time constant of the support-leg fade
                                       (without deadband and reference:
                                       0.3 s: 3.5 N s pushes 65 % survived,
                                       0.07 s: 95 %, 0.02-0.04 s: 100 %)
+carry_urgency   False     --          read by the motion service (modes.py),
+                                      not the CPG: an "exchange now" plan of
+                                      the old support also starts the new step
+                                      at the top rate (experiment)
 ==============  ========  ==========  ==========================================
 """
 
@@ -148,6 +152,7 @@ class CPGParams:
     tilt_reference_tau: float = 3.0
     tilt_max: float = 0.35
     tilt_fade: float = 0.03
+    carry_urgency: bool = False  # motion service, not the CPG: modes.footstep_and_timing
 
 
 def _cosine(u: float) -> float:

@@ -13,9 +13,13 @@ In the modes driven by the analytic plan the CPG also gets the estimated trunk
 attitude (StateEstimate) for its swing-foot tilt compensation; open_loop and
 learned_only stay free of state feedback, as in the paper.
 
-A plan made for the other support foot (estimation and CPG disagree for a tick
-or two around the exchange) is not used: the CPG then steps to S~, the last
-valid command of the open-loop kind.
+A plan made for the other support foot (estimation and CPG disagree around the
+exchange: the estimator declares it when the old support foot lifts, ~0.08 s
+after the CPG's phase boundary) is not used: the CPG then steps to S~, the last
+valid command of the open-loop kind, at the nominal rate. With ``carry_urgency``
+(off by default; an experiment, see services/learning/README.md) a plan that
+asked for the exchange at once (time_remaining 0) also makes the new step start
+at once (timing 0: the CPG's top rate) until the estimator catches up.
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ def footstep_and_timing(
     separation: float,
     plan: FootstepPlan | None = None,
     offsets: LearnedOffsets | None = None,
+    carry_urgency: bool = False,
 ) -> tuple[tuple[float, float, float], float | None]:
     """(footstep (m, m, rad), time_remaining (s) or None = nominal) for the CPG this tick."""
     mode = command.mode
@@ -57,6 +62,8 @@ def footstep_and_timing(
     if mode in ("analytic", "learned") and plan is not None and plan.support == support:
         base = (plan.footstep[0], plan.footstep[1], plan.footstep[2])
         timing = plan.time_remaining
+    elif carry_urgency and mode in ("analytic", "learned") and plan is not None and plan.time_remaining == 0.0:
+        timing = 0.0
     if mode in ("learned", "learned_only") and offsets is not None:
         base = (base[0] + offsets.d_step[0], base[1] + offsets.d_step[1], base[2])
         if offsets.d_time != 0.0:

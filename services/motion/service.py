@@ -38,7 +38,8 @@ class MotionNode:
             self.episode = frame.episode
             self.cpg.reset()
         footstep, timing = footstep_and_timing(command, self.cpg.support, self.nominal_remaining(),
-                                               self.cpg.params.hip_width, plan, offsets)
+                                               self.cpg.params.hip_width, plan, offsets,
+                                               self.cpg.params.carry_urgency)
         attitude = None
         if state is not None and uses_attitude(command.mode) and state.episode == frame.episode:
             attitude = (state.pitch, state.roll)
