@@ -309,21 +309,21 @@ def _read(db: sqlite3.Connection) -> tuple[dict, dict, dict]:
     return campaign, pushes, invalid
 
 
-def _read_repeats(db: sqlite3.Connection) -> dict[str, dict[int, list[bool]]]:
-    """mode -> repeat -> fell per valid push in push order, for modes run with more than one repeat."""
-    out: dict[str, dict[int, list[bool]]] = {}
-    for mode, repeat, fell in db.execute(
-            "SELECT mode, repeat, fell FROM pushes WHERE valid = 1 ORDER BY mode, repeat, push_index"):
-        out.setdefault(mode, {}).setdefault(repeat, []).append(bool(fell))
-    return {m: v for m, v in out.items() if len(v) > 1}
-
-
-def _read_paired(db: sqlite3.Connection) -> dict[str, dict[tuple[int, int], bool]]:
+def _read_falls(db: sqlite3.Connection) -> dict[str, dict[tuple[int, int], bool]]:
     """mode -> (repeat, push_index) -> fell, valid pushes only (the same key is the same push in every mode)."""
     out: dict[str, dict[tuple[int, int], bool]] = {}
     for mode, repeat, index, fell in db.execute("SELECT mode, repeat, push_index, fell FROM pushes WHERE valid = 1"):
         out.setdefault(mode, {})[(repeat, index)] = bool(fell)
     return out
+
+
+def _by_repeat(falls: dict[str, dict[tuple[int, int], bool]]) -> dict[str, dict[int, list[bool]]]:
+    """mode -> repeat -> fell per valid push in push order, for modes run with more than one repeat."""
+    out: dict[str, dict[int, list[bool]]] = {}
+    for mode, per_push in falls.items():
+        for (repeat, _), fell in sorted(per_push.items()):
+            out.setdefault(mode, {}).setdefault(repeat, []).append(fell)
+    return {m: v for m, v in out.items() if len(v) > 1}
 
 
 def _read_steps(db: sqlite3.Connection) -> dict[str, list[np.ndarray]]:
@@ -461,10 +461,10 @@ def write_report(out_dir: Path) -> dict:
     try:
         campaign, pushes, invalid = _read(db)
         steps = _read_steps(db)
-        by_repeat = _read_repeats(db)
-        paired = _read_paired(db)
+        paired = _read_falls(db)
     finally:
         db.close()
+    by_repeat = _by_repeat(paired)
     modes = _ordered_modes(set(pushes) | set(invalid))
     colours = _colours(modes)
     edges = choose_bins([p[0] for m in modes for p in pushes[m]])

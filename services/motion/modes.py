@@ -59,11 +59,12 @@ def footstep_and_timing(
     mode = command.mode
     base = commanded_footstep(command, support, separation)
     timing: float | None = None
-    if mode in ("analytic", "learned") and plan is not None and plan.support == support:
-        base = (plan.footstep[0], plan.footstep[1], plan.footstep[2])
-        timing = plan.time_remaining
-    elif carry_urgency and mode in ("analytic", "learned") and plan is not None and plan.time_remaining == 0.0:
-        timing = 0.0
+    if mode in ("analytic", "learned") and plan is not None:
+        if plan.support == support:
+            base = (plan.footstep[0], plan.footstep[1], plan.footstep[2])
+            timing = plan.time_remaining
+        elif carry_urgency and plan.time_remaining == 0.0:
+            timing = 0.0
     if mode in ("learned", "learned_only") and offsets is not None:
         base = (base[0] + offsets.d_step[0], base[1] + offsets.d_step[1], base[2])
         if offsets.d_time != 0.0:
