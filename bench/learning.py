@@ -27,7 +27,7 @@ import numpy as np
 from interfaces import StateEstimate, StepEvent, WalkCommand
 from services.learning.gradient import StepEnd
 from services.learning.learner import LearnerParams, WalkLearner, features
-from services.learning.service import LearningNode, update_worker
+from services.learning.service import LearningNode, UpdateJob, update_worker
 from services.learning.store import ModelStore
 
 
@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> dict:
         worker = ctx.Process(target=update_worker, args=(d, learner.params, jobs, done, os.getpid()), daemon=True)
         worker.start()
         for k in range(400):  # a backlog of full steps: the worker updates throughout the measurement
-            jobs.put((_samples(rng, 45, learner.params), _step_event(rng, k)))
+            jobs.put(UpdateJob(_samples(rng, 45, learner.params), _step_event(rng, k), k))
         done.get(timeout=60)  # the worker has started updating
         busy = query_us(learner, args.ticks, seed=1)
         jobs.put(None)

@@ -4,7 +4,7 @@ Every message still goes through the codec (encode, then decode), so what runs
 here is exactly what the services exchange.
 
 plant (SimPlant) -> estimation (EstimationNode) -> analytic (plan_for) and
-learning (LearningNode, updated synchronously at each step end) -> motion
+learning (LearningNode; each step's update made at once and swapped in at its due tick, as in lockstep) -> motion
 (MotionNode) -> plant, tick by tick, exactly the lockstep order. For quick
 experiments, tuning sweeps and benchmarks; campaigns and trials use the real
 services (orchestrator.trial, orchestrator.campaign_runner).
@@ -12,6 +12,7 @@ services (orchestrator.trial, orchestrator.campaign_runner).
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
@@ -27,7 +28,7 @@ from services.analytic.service import plan_for
 from services.estimation.estimator import EstimatorParams
 from services.estimation.service import EstimationNode
 from services.learning.learner import LearnerParams, WalkLearner
-from services.learning.service import LearningNode, step_ends
+from services.learning.service import LearningNode, UpdateJob, step_ends
 from services.motion.cpg import CPGParams
 from services.motion.service import MotionNode
 from services.runtime.params import params_from_env
@@ -54,7 +55,7 @@ class InProcessStack:
         self.estimation = EstimationNode(self.estimator)
         self.motion = MotionNode(self.cpg)
         self.learner = WalkLearner(self.learner_params)
-        self.learning_node = LearningNode(self.learner_params, self.learner.models)
+        self.learning_node = LearningNode(self.learner_params, copy.deepcopy(self.learner.models))
         self.command = WalkCommand(tick=0, t=0.0, mode=self.mode, step_size=list(self.step_size),
                                    learning=self.learning)
 
@@ -70,12 +71,13 @@ class InProcessStack:
                    capture=params_from_env(CaptureStepParams, "BIPED_CAPTURE_STEP"), learner_params=learner_params,
                    estimator=params_from_env(EstimatorParams, "BIPED_ESTIMATOR"))
 
-    def _learn(self, job) -> None:
-        """The update the service's worker would make, synchronously."""
+    def _learn(self, job: UpdateJob | None) -> None:
+        """The update the service's worker makes, done at once; the node swaps a copy of the models in at
+        the job's due tick, as the learning service does in lockstep."""
         if job is not None:
-            samples, ev = job
-            self.learner.step_end(samples, *step_ends(ev, self.learner_params.gradient.foot_separation))
-            self.learning_node.swap(self.learner.models, self.learner.n_updates)
+            seq = self.learning_node.expect(job)
+            self.learner.step_end(job.samples, *step_ends(job.event, self.learner_params.gradient.foot_separation))
+            self.learning_node.deliver(seq, copy.deepcopy(self.learner.models), self.learner.n_updates)
 
     def episode(self, seed: int, duration: float, pushes: list[PushSpec] = ()) -> Recording:
         """Reset with ``seed`` and run ``duration`` s (or until a fall); the learner keeps what it learned."""

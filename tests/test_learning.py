@@ -169,7 +169,8 @@ def test_the_falling_step_teaches_a_longer_step():
                             com=[0.12, 0.05, 0.4], com_vel=[0.8, 0.0, 0.0], swing_foot=[0.0, -0.11, 0.02],
                             time_in_step=0.2, step_index=3, episode=1)
     node.tick(falling, cmd)
-    samples, ev = node.fall_job(FallEvent(tick=6, t=0.06, reason="tilt", episode=1), cmd)
+    job = node.fall_job(FallEvent(tick=6, t=0.06, reason="tilt", episode=1), cmd)
+    samples, ev = job.samples, job.event
     sagittal, _ = step_ends(ev, learner.params.gradient.foot_separation)
     g, _ = G.step_gradient(sagittal, 0.0, learner.params.theta_source, learner.params.gradient)
     assert len(samples) == 1 and g == learner.params.gradient.max_step  # clipped, but it does learn

@@ -83,6 +83,7 @@ class LearnerParams:
     max_step_offset: float = 0.15  # m, |dS_x|, |dS_y| limit
     max_time_offset: float = 0.12  # s, |dT| limit
     max_samples: int = 120  # per step (ticks); older samples of a long step are thinned
+    update_latency: float = 0.03  # s from a step's exchange until its update is in use (lockstep; see service.py)
     gradient: G.GradientParams = field(default_factory=G.GradientParams)
 
 
@@ -106,6 +107,11 @@ def features(pitch: float, pitch_rate: float, roll: float, roll_rate: float, sup
     outward = 1.0 if support == "right" else -1.0
     return Sample(pitch, pitch_rate, outward * roll, outward * roll_rate, command[0], command[1],
                   time_in_step / params.nominal_step_time, outward)
+
+
+def update_delay_ticks(p: LearnerParams, control_dt: float) -> int:
+    """``update_latency`` in control ticks (at least 1: the tick of the exchange queries the old model)."""
+    return max(1, round(p.update_latency / control_dt))
 
 
 def com_angles(com: list[float], com_vel: list[float]) -> tuple[float, float, float, float]:

@@ -3,11 +3,16 @@
 Control path (the dispatcher thread): StateEstimate(k) + the latched WalkCommand
 -> features -> LWPR predictions of the current model copies -> LearnedOffsets(k).
 Learning path (a separate process, so it never competes with the control path
-for the interpreter): at each StepEvent the samples of that step go to the
-update worker, which applies the update rule, saves a new model version
-(store.py) and reports it; a thread here loads it and swaps the query models.
-At start the current saved version is loaded, so a crash loses at most the
-step being learned.
+for the interpreter): at each StepEvent the samples of that step (its ticks
+before the exchange tick) go to the update worker, which applies the update
+rule, saves a new model version (store.py) and reports its folder; a thread
+here loads it, and the query models are swapped ``update_latency`` (0.03 s,
+3 ticks) after the exchange: in lockstep exactly at that tick, waiting for the
+worker if it is slower, so that learning runs are deterministic and equal to
+the in-process stack (orchestrator/inproc.py); in real time as soon as the
+models are loaded (a full-step update takes ~16 ms of CPU). At start the
+current saved version is loaded, so a crash loses at most the step being
+learned.
 
 Parameters (environment): BIPED_LEARNING_DIR (model folder root, default
 runs/models; the robot's models in <dir>/<robot>), BIPED_LEARNING_ETA,
@@ -17,6 +22,8 @@ BIPED_LEARNING (JSON object of further LearnerParams overrides).
 
 from __future__ import annotations
 
+import bisect
+import collections
 import dataclasses
 import json
 import logging
@@ -25,12 +32,14 @@ import os
 import queue
 import threading
 from pathlib import Path
+from typing import NamedTuple
 
 from interfaces import LEARNING_MODES, FallEvent, LearnedOffsets, StateEstimate, StepEvent, WalkCommand, keys
 from services.learning import gradient as G
+from interfaces.robot import CONTROL_DT
 from services.learning.learner import (DIMENSIONS, LearnerParams, Sample, WalkLearner, com_angles, features,
-                                      query)
-from services.learning.store import ModelStore
+                                      query, update_delay_ticks)
+from services.learning.store import ModelStore, ModelStoreError
 from services.runtime import RuntimeConfig, Service
 
 log = logging.getLogger("biped.learning")
@@ -66,8 +75,17 @@ def step_ends(ev: StepEvent, separation: float) -> tuple[G.StepEnd, G.StepEnd]:
     return sagittal, lateral
 
 
+class UpdateJob(NamedTuple):
+    """One step's update for the worker: the step's samples, its (possibly synthesized) StepEvent, and the
+    control tick from which the updated models are to be queried (lockstep)."""
+
+    samples: list[Sample]
+    event: StepEvent
+    due: int
+
+
 def update_worker(directory: str, params: LearnerParams, jobs: mp.Queue, done: mp.Queue, parent: int) -> None:
-    """The learning process: apply step updates, save each new version, report it.
+    """The learning process: apply step updates, save each new version, report its folder.
 
     It runs at a lower scheduling priority (nice +10) so that on a busy machine
     the control path, not the learning, gets the CPU first."""
@@ -82,61 +100,129 @@ def update_worker(directory: str, params: LearnerParams, jobs: mp.Queue, done: m
             continue
         if job is None:
             return
-        samples, ev = job
-        grads = learner.step_end(samples, *step_ends(ev, params.gradient.foot_separation))
-        store.save(learner)
-        done.put((learner.n_updates, grads))
+        grads = learner.step_end(job.samples, *step_ends(job.event, params.gradient.foot_separation))
+        folder = store.save(learner)
+        done.put((str(folder), learner.n_updates, grads))
 
 
 class LearningNode:
-    """The control-path half: queries the current models; collects each step's samples (no I/O)."""
+    """The control-path half: queries the current models; collects each step's samples (no I/O).
 
-    def __init__(self, params: LearnerParams, models: dict, n_updates: int = 0) -> None:
+    Model swaps: every submitted update (``expect``) is swapped in when its models
+    are delivered (``deliver``, from any thread). With ``lockstep`` the swap
+    happens exactly at the update's due tick, waiting for the delivery if needed,
+    so a lockstep run does not depend on how fast the worker is (DESIGN.md section
+    5); otherwise as soon as the models arrive."""
+
+    def __init__(self, params: LearnerParams, models: dict, n_updates: int = 0, lockstep: bool = True,
+                 wait_timeout: float = 10.0) -> None:
         self.params = params
         self.models, self.n_updates = models, n_updates
+        self.update_delay = update_delay_ticks(params, CONTROL_DT)
+        self.lockstep, self.wait_timeout = lockstep, wait_timeout
         self.episode = -1
+        self.fallen_at: int | None = None  # tick of this episode's fall
         self.samples: list[Sample] = []
-        self.last_state: StateEstimate | None = None
+        self.sample_ticks: list[int] = []
+        self.recent: collections.deque[StateEstimate] = collections.deque(maxlen=64)
+        self.late_updates = 0  # lockstep swaps not made at their due tick (worker stalled or died; event late)
+        self._expected: collections.deque[tuple[int, int]] = collections.deque()  # (due tick, seq), in order
+        self._delivered: dict[int, tuple[dict, int]] = {}
+        self._given_up: set[int] = set()
+        self._next_seq = 0
+        self._cond = threading.Condition()
 
-    def swap(self, models: dict, n_updates: int) -> None:
-        self.models, self.n_updates = models, n_updates
+    def expect(self, job: UpdateJob) -> int:
+        """Register a submitted update; returns its sequence number for ``deliver``. A step's update that
+        is registered after its due tick was handled (its StepEvent came that late) counts as late."""
+        if self.lockstep and job.event.step_index >= 0 and self.recent and job.due <= self.recent[-1].tick:
+            self.late_updates += 1
+        with self._cond:
+            seq, self._next_seq = self._next_seq, self._next_seq + 1
+            self._expected.append((job.due, seq))
+            return seq
+
+    def deliver(self, seq: int, models: dict, n_updates: int) -> None:
+        """The models after update ``seq`` (thread-safe)."""
+        with self._cond:
+            self._delivered[seq] = (models, n_updates)
+            self._cond.notify_all()
+
+    def _swap_due(self, tick: int) -> None:
+        with self._cond:
+            while self._expected:
+                due, seq = self._expected[0]
+                if self.lockstep and due > tick:
+                    return
+                if seq not in self._delivered:
+                    if not self.lockstep or seq in self._given_up:
+                        return
+                    if not self._cond.wait_for(lambda: seq in self._delivered, timeout=self.wait_timeout):
+                        self._given_up.add(seq)
+                        self.late_updates += 1
+                        log.warning("update %d not delivered %.0f s after its due tick %d; going on without it",
+                                    seq, self.wait_timeout, due)
+                        return
+                self._expected.popleft()
+                self._given_up.discard(seq)
+                self.models, self.n_updates = self._delivered.pop(seq)
 
     def tick(self, e: StateEstimate, command: WalkCommand) -> LearnedOffsets:
+        self._swap_due(e.tick)
         if e.episode != self.episode:
-            self.episode, self.samples = e.episode, []
+            self.episode, self.fallen_at = e.episode, None
+            self.samples, self.sample_ticks = [], []
+            self.recent.clear()
         p = self.params
         angles = com_angles(e.com, e.com_vel) if p.theta_source == "com" else (e.pitch, e.pitch_rate, e.roll, e.roll_rate)
         s = features(*angles, e.support, e.time_in_step, tuple(command.step_size), p)
         self.samples.append(s)
-        self.last_state = e
+        self.sample_ticks.append(e.tick)
+        self.recent.append(e)
         dx, dy, dt = query(self.models, s, p)
         return LearnedOffsets(tick=e.tick, t=e.t, d_step=[dx, dy], d_time=dt, n_updates=self.n_updates)
 
-    def step_job(self, ev: StepEvent, command: WalkCommand) -> tuple[list[Sample], StepEvent] | None:
-        """The update job of a finished step, or None when not learning."""
-        samples, self.samples = self.samples, []
-        if command.learning and command.mode in LEARNING_MODES and ev.episode == self.episode:
-            return samples, ev
+    def _take_samples(self, before_tick: int) -> list[Sample]:
+        """Remove and return the samples of ticks before ``before_tick`` (a step's own ticks end just before
+        its exchange tick, whose state already belongs to the new step; by tick, not by arrival order, as
+        the StateEstimate and StepEvent of one tick may arrive in either order)."""
+        keep = bisect.bisect_left(self.sample_ticks, before_tick)
+        samples, self.samples, self.sample_ticks = self.samples[:keep], self.samples[keep:], self.sample_ticks[keep:]
+        return samples
+
+    def step_job(self, ev: StepEvent, command: WalkCommand) -> UpdateJob | None:
+        """The update job of a finished step, or None when not learning (or the robot is already down)."""
+        samples = self._take_samples(ev.tick)
+        if (command.learning and command.mode in LEARNING_MODES and ev.episode == self.episode
+                and (self.fallen_at is None or ev.tick < self.fallen_at)):
+            return UpdateJob(samples, ev, ev.tick + self.update_delay)
         return None
 
-    def fall_job(self, fall: FallEvent, command: WalkCommand) -> tuple[list[Sample], StepEvent] | None:
+    def fall_job(self, fall: FallEvent, command: WalkCommand) -> UpdateJob | None:
         """The falling step teaches too: its end is the last state before the fall.
 
-        The step the robot did not manage to take is treated as ending now at the
-        commanded size (no step-size term), with the CoM state of the last estimate
-        relative to the support foot; gradient.py clips theta_E and G."""
-        e = self.last_state
-        if e is None or fall.episode != self.episode:
+        The step the robot did not manage to take is treated as ending at the fall
+        at the commanded size (no step-size term), with the CoM state of the last
+        estimate before the fall tick relative to the support foot. The plant runs
+        on until the reset: the states of later ticks, and the steps of the
+        robot on the floor, are not learned from. gradient.py clips theta_E and G."""
+        before = [e for e in self.recent if e.tick < fall.tick]
+        if not before or fall.episode != self.episode or self.fallen_at is not None:
             return None
+        e = before[-1]
+        self.fallen_at = fall.tick
+        samples = self._take_samples(fall.tick)
         sx, sy, _ = command.step_size
         outward = -1.0 if e.support == "left" else 1.0  # the foot that would have landed
         step = [sx, outward * (self.params.gradient.foot_separation + sy), 0.0]
-        ev = StepEvent(tick=e.tick, t=e.t, step_index=-1, new_support="right" if e.support == "left" else "left",
+        ev = StepEvent(tick=fall.tick, t=fall.t, step_index=-1, new_support="right" if e.support == "left" else "left",
                        theta_pitch_e=e.pitch, theta_roll_e=e.roll, theta_rate_pitch_e=e.pitch_rate,
                        theta_rate_roll_e=e.roll_rate, step_size=step, duration=e.time_in_step,
                        commanded=list(command.step_size), com=[e.com[0] - step[0], e.com[1] - step[1], e.com[2]],
                        com_vel=list(e.com_vel), episode=e.episode)
-        return self.step_job(ev, command)
+        if command.learning and command.mode in LEARNING_MODES:
+            return UpdateJob(samples, ev, fall.tick + self.update_delay)
+        return None
 
 
 def serve(config: RuntimeConfig) -> None:
@@ -145,8 +231,8 @@ def serve(config: RuntimeConfig) -> None:
     learner = WalkLearner(params)  # only to load the saved version; the worker process owns the learning copy
     if store.restore_into(learner):
         log.info("loaded %s (%d updates)", store.current, learner.n_updates)
-    node = LearningNode(params, learner.models, learner.n_updates)
     svc = Service("learning", config=config)
+    node = LearningNode(params, learner.models, learner.n_updates, lockstep=svc.timing == "lockstep")
     robot = svc.robot
     out = svc.publisher(keys.offsets(robot))
     ctx = mp.get_context("spawn")
@@ -156,13 +242,19 @@ def serve(config: RuntimeConfig) -> None:
     latched = {"command": WalkCommand(tick=0, t=0.0, mode="open_loop")}
 
     def swap_models() -> None:  # its own thread: loading files stays off the control path
-        while done.get() is not None:
-            loaded = store.load()
-            if loaded is not None:
-                node.swap(loaded[1], loaded[0]["n_updates"])
+        seq = 0
+        while (report := done.get()) is not None:
+            folder, n_updates, _ = report
+            try:
+                loaded = store.load(Path(folder))
+            except ModelStoreError:  # already pruned (the worker ran KEEP versions ahead): the newest then
+                loaded = store.load()
+            node.deliver(seq, loaded[1], n_updates)
+            seq += 1
 
-    def submit(job) -> None:
+    def submit(job: UpdateJob | None) -> None:
         if job is not None:
+            node.expect(job)
             jobs.put(job)
 
     threading.Thread(target=swap_models, daemon=True).start()
