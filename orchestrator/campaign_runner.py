@@ -5,7 +5,8 @@ online through all its pushes, from zero), any other mode is split into one
 block per worker. Each worker thread owns a LocalStack (robot ``<campaign>-w<i>``) on the
 shared router and takes blocks from a queue. Per push it schedules the Push at a
 plant tick, watches the ground truth for the outcome window, and stores the row
-at once. A fall resets the plant (a new trial). A service that dies (its
+at once. A fall resets the plant (a new trial, seeded by ``trial_seed``: a re-run
+with the same ``--workers`` measures the same trials, push for push). A service that dies (its
 liveliness token vanishes) or a stack that stalls aborts the push in flight:
 it is stored as invalid, the stack is restarted, the campaign goes on.
 """
@@ -21,6 +22,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import zenoh
@@ -63,15 +65,29 @@ def robot_name(c: Campaign, worker: int) -> str:
     return f"{safe}-w{worker}"
 
 
-def blocks(pushes: list[PlannedPush], workers: int) -> list[list[PlannedPush]]:
+class Block(NamedTuple):
+    """Pushes one worker measures in order on one stack; ``part`` numbers the blocks of a (mode, repeat)."""
+
+    part: int
+    pushes: list[PlannedPush]
+
+
+def blocks(pushes: list[PlannedPush], workers: int) -> list[Block]:
     """Split the pending pushes into work blocks (see module docstring): one per learning run
     (mode, repeat), the other modes' pushes of a repeat into ``workers`` blocks."""
-    out: list[list[PlannedPush]] = []
+    out: list[Block] = []
     for mode, repeat in dict.fromkeys((p.mode, p.repeat) for p in pushes):
         mine = [p for p in pushes if (p.mode, p.repeat) == (mode, repeat)]
         parts = 1 if mode in LEARNING_MODES else workers
-        out.extend(chunk for chunk in (mine[i::parts] for i in range(parts)) if chunk)
+        out.extend(Block(i, chunk) for i, chunk in enumerate(mine[i::parts] for i in range(parts)) if chunk)
     return out
+
+
+def trial_seed(c: Campaign, repeat: int, part: int, trial: int) -> int:
+    """The plant seed of a block's ``trial``-th trial: a function of the campaign seed and the block only,
+    not of which worker runs it when, so a campaign re-run (same file, same --workers) measures the same
+    trials (lockstep makes each trial a function of its seed and pushes); every mode gets the same seeds."""
+    return int(np.random.SeedSequence([c.seed, repeat, part, trial]).generate_state(1)[0])
 
 
 @dataclasses.dataclass
@@ -116,7 +132,6 @@ class Worker:
         self.live = Liveliness(self.session, self.config.robot)
         self.episode = 0
         self.trial_id = 0
-        self.seed_counter = 0
 
     # ---------------------------------------------------------------- stack
     def _start_stack(self, mode: str, repeat: int) -> None:
@@ -139,10 +154,8 @@ class Worker:
             self.stack = None
 
     # ---------------------------------------------------------------- trials
-    def _new_trial(self, mode: str) -> int:
-        """Reset the plant; return the first tick of the new episode."""
-        self.seed_counter += 1
-        seed = self.c.seed * 100_003 + self.index * 10_007 + self.seed_counter
+    def _new_trial(self, mode: str, seed: int) -> int:
+        """Reset the plant with ``seed``; return the first tick of the new episode."""
         self.link.command(mode, (self.c.walk.step_size, 0.0, 0.0), learning=True)
         self.link.reset(seed)
         self.episode += 1
@@ -165,17 +178,20 @@ class Worker:
                 self.episode = ev.episode
                 return ev
 
-    def run_block(self, block: list[PlannedPush]) -> None:
+    def run_block(self, block: Block) -> None:
         """Measure the pushes of one block in order, each stored exactly once (valid or not)."""
-        mode = block[0].mode
+        mode = block.pushes[0].mode
         earliest: int | None = None  # None: the next push needs a fresh trial first
-        for push in block:
+        trials = 0
+        for push in block.pushes:
             unpushed_falls = 0
             while True:
                 try:
                     if earliest is None:
                         self._start_stack(mode, push.repeat)
-                        earliest = self._new_trial(mode) + self._ticks(self.c.walk.startup)
+                        seed = trial_seed(self.c, push.repeat, block.part, trials)
+                        trials += 1
+                        earliest = self._new_trial(mode, seed) + self._ticks(self.c.walk.startup)
                     result, fell_before = self._measure(mode, push, earliest + self._ticks(push.delay))
                 except StackFailure as exc:
                     log.warning("push %s/%d invalid: %s; restarting the stack", mode, push.index, exc)
@@ -219,6 +235,8 @@ class Worker:
                 window.append(ev)
                 if ev.tick >= end or (fall is not None and ev.tick >= fall.tick):
                     break
+        if fall is not None:  # the FallEvent may come after later ground truth: the outcome ends at the fall
+            window = [g for g in window if g.tick <= fall.tick]
         return self._result(mode, push, at_tick, window, fall), False
 
     def _result(self, mode, push, at_tick, window, fall) -> PushResult:
@@ -278,7 +296,7 @@ def run_campaign(c: Campaign, pending: list[PlannedPush], store: ResultStore, ou
     config = config or RuntimeConfig.from_env()
     run_dir = out_dir / "logs"
     router = start_router(config, run_dir)
-    work: queue.SimpleQueue[list[PlannedPush]] = queue.SimpleQueue()
+    work: queue.SimpleQueue[Block] = queue.SimpleQueue()
     for block in blocks(pending, workers):
         work.put(block)
     progress = Progress(total=len(pending))

@@ -209,3 +209,43 @@ def test_sigkill_learning_service_restarts_with_its_saved_model(tmp_path, privat
         assert re.search(r"loaded \S+/v\d{8} \(([1-9]\d*) updates\)", log), log[-2000:]
     finally:
         kill_tree_leftovers(out)
+
+
+REPRODUCIBLE = """
+name = "tr"
+modes = ["open_loop", "learned_only"]
+seed = 3
+repeats = 2
+[walk]
+startup = 5.5
+[push]
+count = 3
+impulse = { values = [2.5, 0.8, 2.0] }
+window = 1.5
+settle = 2.0
+jitter = 0.9
+[learning]
+eta = 0.5
+"""
+
+
+@pytest.mark.integration
+def test_a_campaign_rerun_measures_the_same_pushes(tmp_path, private_config):
+    """Lockstep trials seeded by their block (not by which worker ran them when), learning swapped at fixed
+    ticks: two runs of one campaign file with two workers store the same outcomes, push for push."""
+    outcomes = []
+    for run in ("a", "b"):
+        out, env = tmp_path / run, campaign_env(private_config, tmp_path / run)
+        proc = start_campaign(write(tmp_path, REPRODUCIBLE), out, env, "--workers", "2")
+        try:
+            text, _ = proc.communicate(timeout=400)
+            assert proc.returncode == 0, text
+        finally:
+            kill_tree_leftovers(out)
+        con = sqlite3.connect(out / "results.sqlite")
+        outcomes.append(con.execute("SELECT mode, repeat, push_index, valid, fell, time_to_fall, max_tilt, step_sizes "
+                                    "FROM pushes ORDER BY mode, repeat, push_index").fetchall())
+        con.close()
+    assert len(outcomes[0]) == 12 and all(r[3] == 1 for r in outcomes[0])
+    assert 0 < sum(r[4] for r in outcomes[0]) < 12  # some pushes fell, some did not
+    assert outcomes[0] == outcomes[1]

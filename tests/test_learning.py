@@ -191,3 +191,94 @@ def test_reference_ignores_steps_that_do_not_walk_the_command():
     assert learner.xi_ref["sagittal"] == pytest.approx(xi, abs=1e-9)
     g, _ = G.step_gradient(end(0.0, 0.0, 0.03, 0.3, 0.06, 0.06), learner.xi_ref["sagittal"], "com", P)
     assert abs(g) < 1e-9
+
+
+def _state(tick: int, episode: int = 1, time_in_step: float = 0.1):
+    from interfaces import StateEstimate
+
+    return StateEstimate(tick=tick, t=tick * 0.01, pitch=0.01, roll=0.0, pitch_rate=0.1, roll_rate=0.0,
+                         support="left", com=[0.01, 0.05, 0.45], com_vel=[0.1, 0.0, 0.0],
+                         swing_foot=[0.0, -0.11, 0.0], time_in_step=time_in_step, step_index=1, episode=episode)
+
+
+def _step_event(tick: int, episode: int = 1):
+    from interfaces import StepEvent
+
+    return StepEvent(tick=tick, t=tick * 0.01, step_index=0, new_support="right", theta_pitch_e=0.0,
+                     theta_roll_e=0.0, theta_rate_pitch_e=0.0, theta_rate_roll_e=0.0, step_size=[0.0, -0.11, 0.0],
+                     duration=0.45, commanded=[0.0, 0.0, 0.0], com=[0.0, 0.05, 0.45], com_vel=[0.0, 0.0, 0.0],
+                     episode=episode)
+
+
+def test_a_step_owns_the_samples_of_its_ticks_whatever_the_arrival_order():
+    """The exchange tick's state belongs to the new step, also when the StepEvent of that tick comes first."""
+    from interfaces import WalkCommand
+    from services.learning.service import LearningNode
+
+    cmd = WalkCommand(tick=0, t=0.0, mode="learned_only")
+    counts = []
+    for state_first in (True, False):
+        node = LearningNode(LearnerParams(), WalkLearner().models)
+        for k in range(10, 20):
+            node.tick(_state(k), cmd)
+        if state_first:
+            node.tick(_state(20, time_in_step=0.0), cmd)
+        job = node.step_job(_step_event(20), cmd)
+        if not state_first:
+            node.tick(_state(20, time_in_step=0.0), cmd)
+        counts.append((len(job.samples), len(node.samples), job.due))
+    assert counts == [(10, 1, 23), (10, 1, 23)]  # due: update_latency 0.03 s = 3 ticks after the exchange
+
+
+def test_lockstep_swaps_the_models_exactly_at_the_due_tick_and_waits_for_them():
+    import threading
+
+    from interfaces import WalkCommand
+    from services.learning.service import LearningNode, UpdateJob
+
+    cmd = WalkCommand(tick=0, t=0.0, mode="learned_only")
+    old, new = WalkLearner().models, {"new": True}
+    node = LearningNode(LearnerParams(), old)
+    seq = node.expect(UpdateJob([], _step_event(20), due=23))
+    node.deliver(seq, new, 1)  # ready early: still not in use before tick 23
+    node.tick(_state(22), cmd)
+    assert node.models is old and node.n_updates == 0
+    node.swap_due(23)
+    assert node.models is new and node.n_updates == 1
+
+    node = LearningNode(LearnerParams(), old)
+    seq = node.expect(UpdateJob([], _step_event(20), due=23))
+    threading.Timer(0.2, node.deliver, args=(seq, new, 1)).start()  # the worker is slow
+    node.swap_due(23)  # blocks until the delivery
+    assert node.models is new
+
+    node = LearningNode(LearnerParams(), old, lockstep=False)  # real time: as soon as delivered
+    seq = node.expect(UpdateJob([], _step_event(20), due=23))
+    node.swap_due(21)
+    assert node.models is old
+    node.deliver(seq, new, 1)
+    node.swap_due(21)
+    assert node.models is new
+
+    node = LearningNode(LearnerParams(), old, wait_timeout=0.05)  # the worker died: give up, count it
+    node.expect(UpdateJob([], _step_event(20), due=23))
+    node.swap_due(23)
+    node.swap_due(24)  # does not wait again
+    assert node.models is old and node.late_updates == 1
+
+
+def test_the_robot_on_the_floor_teaches_nothing():
+    """After the fall tick (the plant runs on until the reset) neither states nor steps are learned from."""
+    from interfaces import FallEvent, WalkCommand
+    from services.learning.service import LearningNode
+
+    cmd = WalkCommand(tick=0, t=0.0, mode="learned_only")
+    node = LearningNode(LearnerParams(), WalkLearner().models)
+    for k in range(10, 30):  # the fall comes at tick 25; the event is handled after the state of tick 29
+        node.tick(_state(k), cmd)
+    job = node.fall_job(FallEvent(tick=25, t=0.25, reason="tilt", episode=1), cmd)
+    assert len(job.samples) == 15 and job.event.tick == 25 and job.due == 28
+    assert node.step_job(_step_event(31), cmd) is None
+    assert node.fall_job(FallEvent(tick=25, t=0.25, reason="tilt", episode=1), cmd) is None  # once per episode
+    node.tick(_state(5, episode=2), cmd)  # the next episode learns again
+    assert node.step_job(_step_event(9, episode=2), cmd) is not None

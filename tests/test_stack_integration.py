@@ -37,3 +37,39 @@ def test_realtime_mode_paces_the_plant_by_the_wall_clock(tmp_path, private_confi
     r = run_trial("open_loop", duration=6.0, seed=2, config=config, run_dir=tmp_path, health=True)
     assert not r["fell"] and 0.7 < r["loop_rtf"] < 1.3, r
     assert set(r["deadline_misses"]) == {"motion", "plant"}
+
+
+def test_learning_in_lockstep_equals_the_in_process_stack(tmp_path, private_config):
+    """learned_only from scratch, a push that fells the robot, then an episode with what it learned: the
+    real services (update worker process, model files, async swap) give bit-identical trajectories to
+    orchestrator.inproc, so lockstep learning runs do not depend on the machine's speed."""
+    import zenoh
+
+    from orchestrator.inproc import InProcessStack
+    from orchestrator.link import RobotLink
+    from orchestrator.stack import LocalStack, start_router, stop_pid_file
+    from orchestrator.trial import MODE_SERVICES, record_trial, trajectory_hash
+
+    episodes = [(1000, 7.5, [PushSpec(2.5, 6.2)]), (1001, 7.0, [])]
+    config = private_config("lrn")
+    start_router(config, tmp_path)
+    stack = LocalStack(config, MODE_SERVICES["learned_only"], tmp_path,
+                       {"BIPED_SEED": "0", "BIPED_LEARNING_DIR": str(tmp_path / "models")})
+    stack.start()
+    session = zenoh.open(config.zenoh_config("client"))
+    link = RobotLink(session, config.robot)
+    try:
+        served = [record_trial(link, "learned_only", (0.0, 0.0, 0.0), seed, duration, pushes, episode=i)
+                  for i, (seed, duration, pushes) in enumerate(episodes, start=1)]
+    finally:
+        link.close()
+        session.close()
+        stack.stop()
+        stop_pid_file(tmp_path / "router.pid")
+    local = InProcessStack(mode="learned_only", learning=True)
+    in_process = [local.episode(seed, duration, pushes) for seed, duration, pushes in episodes]
+    assert served[0].fall is not None and in_process[0].fall is not None
+    assert served[0].fall.tick - served[0].truth[0].tick == in_process[0].fall.tick - in_process[0].truth[0].tick
+    assert local.learner.n_updates > 10  # it did learn, from the steps and from the fall
+    for a, b in zip(served, in_process):
+        assert trajectory_hash(a.truth) == trajectory_hash(b.truth)

@@ -148,7 +148,8 @@ class LearningNode:
             self._delivered[seq] = (models, n_updates)
             self._cond.notify_all()
 
-    def _swap_due(self, tick: int) -> None:
+    def swap_due(self, tick: int) -> None:
+        """Swap in the delivered updates that are due at ``tick`` (lockstep: waiting for them), in order."""
         with self._cond:
             while self._expected:
                 due, seq = self._expected[0]
@@ -168,7 +169,7 @@ class LearningNode:
                 self.models, self.n_updates = self._delivered.pop(seq)
 
     def tick(self, e: StateEstimate, command: WalkCommand) -> LearnedOffsets:
-        self._swap_due(e.tick)
+        self.swap_due(e.tick)
         if e.episode != self.episode:
             self.episode, self.fallen_at = e.episode, None
             self.samples, self.sample_ticks = [], []
