@@ -90,6 +90,8 @@ def record_trial(link: RobotLink, mode: str, step_size, seed: int, duration: flo
         if isinstance(ev, GroundTruth):
             rec.truth.append(ev)
             if ev.tick >= end or (rec.fall is not None and ev.tick >= rec.fall.tick):
+                if rec.fall is not None:  # the FallEvent may come after later ground truth
+                    rec.truth = [g for g in rec.truth if g.tick <= rec.fall.tick]
                 return rec
         elif isinstance(ev, StepEvent):
             rec.steps.append(ev)

@@ -227,6 +227,7 @@ def test_a_step_owns_the_samples_of_its_ticks_whatever_the_arrival_order():
         if not state_first:
             node.tick(_state(20, time_in_step=0.0), cmd)
         counts.append((len(job.samples), len(node.samples), job.due))
+        assert node.step_job(_step_event(20), cmd) is None  # a replay of the same event: learned once
     assert counts == [(10, 1, 23), (10, 1, 23)]  # due: update_latency 0.03 s = 3 ticks after the exchange
 
 

@@ -122,6 +122,7 @@ class LearningNode:
         self.lockstep, self.wait_timeout = lockstep, wait_timeout
         self.episode = -1
         self.fallen_at: int | None = None  # tick of this episode's fall
+        self.last_step_tick = -1  # tick of this episode's last StepEvent
         self.samples: list[Sample] = []
         self.sample_ticks: list[int] = []
         self.recent: collections.deque[StateEstimate] = collections.deque(maxlen=64)
@@ -171,7 +172,7 @@ class LearningNode:
     def tick(self, e: StateEstimate, command: WalkCommand) -> LearnedOffsets:
         self.swap_due(e.tick)
         if e.episode != self.episode:
-            self.episode, self.fallen_at = e.episode, None
+            self.episode, self.fallen_at, self.last_step_tick = e.episode, None, -1
             self.samples, self.sample_ticks = [], []
             self.recent.clear()
         p = self.params
@@ -192,7 +193,13 @@ class LearningNode:
         return samples
 
     def step_job(self, ev: StepEvent, command: WalkCommand) -> UpdateJob | None:
-        """The update job of a finished step, or None when not learning (or the robot is already down)."""
+        """The update job of a finished step, or None when not learning, when the robot is already down, or
+        for a replayed StepEvent (the plant re-sends a SensorFrame after RESEND_S without JointTargets, and
+        the estimation service then replays its outputs of that tick)."""
+        if ev.episode == self.episode and ev.tick <= self.last_step_tick:
+            return None
+        if ev.episode == self.episode:
+            self.last_step_tick = ev.tick
         samples = self._take_samples(ev.tick)
         if (command.learning and command.mode in LEARNING_MODES and ev.episode == self.episode
                 and (self.fallen_at is None or ev.tick < self.fallen_at)):
