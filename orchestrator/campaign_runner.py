@@ -74,13 +74,14 @@ class Block(NamedTuple):
 
 def blocks(pushes: list[PlannedPush], workers: int) -> list[Block]:
     """Split the pending pushes into work blocks (see module docstring): one per learning run
-    (mode, repeat), the other modes' pushes of a repeat into ``workers`` blocks."""
+    (mode, repeat), the other modes' pushes of a repeat into ``workers`` blocks. The learning runs,
+    which cannot be split, come first, so that the other workers share the rest meanwhile."""
     out: list[Block] = []
     for mode, repeat in dict.fromkeys((p.mode, p.repeat) for p in pushes):
         mine = [p for p in pushes if (p.mode, p.repeat) == (mode, repeat)]
         parts = 1 if mode in LEARNING_MODES else workers
         out.extend(Block(i, chunk) for i, chunk in enumerate(mine[i::parts] for i in range(parts)) if chunk)
-    return out
+    return sorted(out, key=lambda b: b.pushes[0].mode not in LEARNING_MODES)
 
 
 def trial_seed(c: Campaign, repeat: int, part: int, trial: int) -> int:
