@@ -44,7 +44,10 @@ vs 39 % analytic at 4 N s), eta 0.15 is neutral with these defaults (38 %);
 with the trunk angle and the step phase (``theta_source = "trunk"``,
 ``use_phase``, what the Fig. 4 and Fig. 5 campaigns set in their [learning]
 table) 35 % at 4.0 N s and 48 % at 4.5 N s (com source 56 %, trunk without
-phase 55 %, analytic 58 %), 0 % at 3.0 N s with 0/10 falls in 30 s unpushed.
+phase 55 %, analytic 58 %), 0 % at 3.0 N s with 0/10 falls in 30 s unpushed;
+these with the models swapped 1 tick after the exchange; at the default
+``update_latency`` (3 ticks, what the service takes in real time) 58 % at
+4.5 N s, the same as analytic.
 The phase input lets the model tell the pushes the analytic controller
 survives least, those in the first 0.2 s after a support exchange (``bench
 push_sweep`` ``survival_by_step_time``), from later ones. See gradient.py for the
@@ -83,7 +86,7 @@ class LearnerParams:
     max_step_offset: float = 0.15  # m, |dS_x|, |dS_y| limit
     max_time_offset: float = 0.12  # s, |dT| limit
     max_samples: int = 120  # per step (ticks); older samples of a long step are thinned
-    update_latency: float = 0.03  # s from a step's exchange until its update is in use (lockstep; see service.py)
+    update_latency: float = 0.03  # s from a step's exchange until its update is queried (lockstep; service.py)
     gradient: G.GradientParams = field(default_factory=G.GradientParams)
 
 
