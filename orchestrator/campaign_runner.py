@@ -4,8 +4,10 @@ Work is split into blocks: a learning mode is one block (one learner learns
 online through all its pushes, from zero), any other mode is split into one
 block per worker. Each worker thread owns a LocalStack (robot ``<campaign>-w<i>``) on the
 shared router and takes blocks from a queue. Per push it schedules the Push at a
-plant tick, watches the ground truth for the outcome window, and stores the row
-at once. A fall resets the plant (a new trial, seeded by ``trial_seed``: a re-run
+plant tick (and the block's next push at the tick it gets if this one is
+survived, so that it reaches the plant in time however far the orchestrator
+lags behind a fast lockstep plant; a reset drops it otherwise), watches the
+ground truth for the outcome window, and stores the row at once. A fall resets the plant (a new trial, seeded by ``trial_seed``: a re-run
 with the same ``--workers`` measures the same trials, push for push). A service that dies (its
 liveliness token vanishes) or a stack that stalls aborts the push in flight:
 it is stored as invalid, the stack is restarted, the campaign goes on.
@@ -183,8 +185,10 @@ class Worker:
         """Measure the pushes of one block in order, each stored exactly once (valid or not)."""
         mode = block.pushes[0].mode
         earliest: int | None = None  # None: the next push needs a fresh trial first
+        sent_ahead: tuple[int, int] | None = None  # (push index, tick) of a push already sent to the plant
         trials = 0
-        for push in block.pushes:
+        for k, push in enumerate(block.pushes):
+            following = block.pushes[k + 1] if k + 1 < len(block.pushes) else None
             unpushed_falls = 0
             while True:
                 try:
@@ -193,7 +197,15 @@ class Worker:
                         seed = trial_seed(self.c, push.repeat, block.part, trials)
                         trials += 1
                         earliest = self._new_trial(mode, seed) + self._ticks(self.c.walk.startup)
-                    result, fell_before = self._measure(mode, push, earliest + self._ticks(push.delay))
+                        sent_ahead = None  # the reset dropped whatever was pending
+                    at_tick = earliest + self._ticks(push.delay)
+                    if sent_ahead != (push.index, at_tick):
+                        self._send_push(push, at_tick)
+                    if following is not None:  # ahead: it must reach the plant before its tick, however slow we are
+                        ahead = at_tick + self._ticks(self.c.push.settle) + self._ticks(following.delay)
+                        sent_ahead = (following.index, ahead)
+                        self._send_push(following, sent_ahead[1])
+                    result, fell_before = self._measure(mode, push, at_tick)
                 except StackFailure as exc:
                     log.warning("push %s/%d invalid: %s; restarting the stack", mode, push.index, exc)
                     self._record(self._invalid(push))
@@ -218,9 +230,13 @@ class Worker:
     def _ticks(self, seconds: float) -> int:
         return int(round(seconds / CONTROL_DT))
 
-    def _measure(self, mode: str, push: PlannedPush, at_tick: int) -> tuple[PushResult | None, bool]:
+    def _send_push(self, push: PlannedPush, at_tick: int) -> None:
         p = self.c.push
         self.link.push(at_tick, push.impulse, tuple(p.direction), p.duration, push_id=push.index)
+
+    def _measure(self, mode: str, push: PlannedPush, at_tick: int) -> tuple[PushResult | None, bool]:
+        """Watch the outcome window of the push at ``at_tick`` -> (result, fell before the push)."""
+        p = self.c.push
         end = at_tick + self._ticks(p.window)
         window: list[GroundTruth] = []
         fall: FallEvent | None = None

@@ -43,6 +43,7 @@ class SimPlant:
         self.fell = False
         self._pending_reset: int | None = None
         self._pending_pushes: list[Push] = []
+        self.late_pushes = 0  # pushes that arrived after their tick (they start at once)
 
     def _fresh_sim(self, seed: int) -> BipedSim:
         """A new DART world per episode (~10 ms): the simplest guarantee that nothing of the previous
@@ -60,7 +61,11 @@ class SimPlant:
         self._pending_reset = seed
 
     def request_push(self, push: Push) -> None:
-        """Queue a push; it starts on the first step at or after ``push.tick``."""
+        """Queue a push; it starts on the first step at or after ``push.tick`` (a late one at once, logged)."""
+        if push.tick < self.tick:
+            self.late_pushes += 1
+            log.warning("push %d for tick %d arrived at tick %d: applied late (%d so far)", push.push_id, push.tick,
+                        self.tick, self.late_pushes)
         self._pending_pushes.append(push)
 
     def advance(self, targets: np.ndarray) -> FallEvent | None:
