@@ -138,6 +138,8 @@ class LearningNode:
         is registered after its due tick was handled (its StepEvent came that late) counts as late."""
         if self.lockstep and job.event.step_index >= 0 and self.recent and job.due <= self.recent[-1].tick:
             self.late_updates += 1
+            log.warning("StepEvent of tick %d handled after its due tick %d: its update is swapped in late",
+                        job.event.tick, job.due)
         with self._cond:
             seq, self._next_seq = self._next_seq, self._next_seq + 1
             self._expected.append((job.due, seq))
