@@ -37,7 +37,9 @@ with G and the offsets clipped at 0.15 m, so that the few steps between a push
 and the fall (the falling step itself ends in no step event and teaches
 nothing) move W by a step correction of the size a push needs (0.05 - 0.15 m;
 at eta 0.15 and 0.08 m one update moved W by at most 0.012 m, and the robot
-fell on nearly every push).
+fell on nearly every push); the Fig. 6 campaign sets eta 0.8 (20 seeds:
+median 1 instead of 2 falls before the first survived push, 24.5 % instead of
+19.7 % falls on the later pushes).
 Alongside the analytic controller (``learned``, ``bench learn-probe --mode
 learned --seeds 10``, 100 pushes each): eta 0.4 made things worse (56 % falls
 vs 39 % analytic at 4 N s), eta 0.15 is neutral with these defaults (38 %);
