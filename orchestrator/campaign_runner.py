@@ -7,8 +7,9 @@ shared router and takes blocks from a queue. Per push it schedules the Push at a
 plant tick (and the block's next push at the tick it gets if this one is
 survived, so that it reaches the plant in time however far the orchestrator
 lags behind a fast lockstep plant; a reset drops it otherwise), watches the
-ground truth for the outcome window, and stores the row at once. A fall resets the plant (a new trial, seeded by ``trial_seed``: a re-run
-with the same ``--workers`` measures the same trials, push for push). A service that dies (its
+ground truth for the outcome window, and stores the row at once. A fall resets
+the plant (a new trial, seeded by ``trial_seed``: a re-run with the same
+``--workers`` measures the same trials, push for push). A service that dies (its
 liveliness token vanishes) or a stack that stalls aborts the push in flight:
 it is stored as invalid, the stack is restarted, the campaign goes on.
 """
@@ -36,7 +37,7 @@ from orchestrator.campaign import Campaign, PlannedPush
 from orchestrator.link import Liveliness, RobotLink
 from orchestrator.results import PushResult, ResultStore
 from orchestrator.stack import LocalStack, start_router, stop_pid_file
-from orchestrator.trial import MODE_SERVICES
+from orchestrator.trial import MODE_SERVICES, until_fall
 from services.runtime.config import RuntimeConfig
 
 log = logging.getLogger("biped.campaign")
@@ -204,7 +205,7 @@ class Worker:
                     if following is not None:  # ahead: it must reach the plant before its tick, however slow we are
                         ahead = at_tick + self._ticks(self.c.push.settle) + self._ticks(following.delay)
                         sent_ahead = (following.index, ahead)
-                        self._send_push(following, sent_ahead[1])
+                        self._send_push(following, ahead)
                     result, fell_before = self._measure(mode, push, at_tick)
                 except StackFailure as exc:
                     log.warning("push %s/%d invalid: %s; restarting the stack", mode, push.index, exc)
@@ -252,9 +253,7 @@ class Worker:
                 window.append(ev)
                 if ev.tick >= end or (fall is not None and ev.tick >= fall.tick):
                     break
-        if fall is not None:  # the FallEvent may come after later ground truth: the outcome ends at the fall
-            window = [g for g in window if g.tick <= fall.tick]
-        return self._result(mode, push, at_tick, window, fall), False
+        return self._result(mode, push, at_tick, until_fall(window, fall), fall), False
 
     def _result(self, mode, push, at_tick, window, fall) -> PushResult:
         tilt = np.array([np.hypot(g.trunk_rpy[0], g.trunk_rpy[1]) for g in window])

@@ -70,6 +70,11 @@ class Recording:
     fall: FallEvent | None = None
 
 
+def until_fall(truth: list[GroundTruth], fall: FallEvent | None) -> list[GroundTruth]:
+    """The ground truth up to the fall tick: the FallEvent may arrive after later ground truth."""
+    return truth if fall is None else [g for g in truth if g.tick <= fall.tick]
+
+
 def record_trial(link: RobotLink, mode: str, step_size, seed: int, duration: float,
                  pushes: list[PushSpec], episode: int) -> Recording:
     """Run one episode on an up-and-running stack; ``episode`` is the number the Reset will start."""
@@ -90,8 +95,7 @@ def record_trial(link: RobotLink, mode: str, step_size, seed: int, duration: flo
         if isinstance(ev, GroundTruth):
             rec.truth.append(ev)
             if ev.tick >= end or (rec.fall is not None and ev.tick >= rec.fall.tick):
-                if rec.fall is not None:  # the FallEvent may come after later ground truth
-                    rec.truth = [g for g in rec.truth if g.tick <= rec.fall.tick]
+                rec.truth = until_fall(rec.truth, rec.fall)
                 return rec
         elif isinstance(ev, StepEvent):
             rec.steps.append(ev)
