@@ -39,11 +39,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--jobs", type=int, default=1, help="processes (seeds in parallel)")
 
 
-def _params(text: str):
+def learner_params(overrides: str | dict):
+    """LearnerParams from a JSON object (text or parsed) of field overrides; ``gradient`` a nested object."""
     from services.learning.learner import LearnerParams
     from services.learning import gradient as G
 
-    over = json.loads(text or "{}")
+    over = dict(json.loads(overrides or "{}") if isinstance(overrides, str) else overrides)
     if "gradient" in over:
         over["gradient"] = G.GradientParams(**over["gradient"])
     if "dimensions" in over:
@@ -58,7 +59,7 @@ def one_seed(job: tuple) -> dict:
     from orchestrator.trial import PushSpec
 
     seed, a = job
-    stack = InProcessStack.from_env(a["mode"], learning=True, learner_params=_params(a["params"]))
+    stack = InProcessStack.from_env(a["mode"], learning=True, learner_params=learner_params(a["params"]))
     peak = [0.0, 0.0, 0.0]
     node_tick = stack.learning_node.tick
 

@@ -13,12 +13,13 @@ services (orchestrator.trial, orchestrator.campaign_runner).
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import numpy as np
 
-from interfaces import LEARNING_MODES, Push, WalkCommand, decode, encode
+from interfaces import LEARNING_MODES, FootstepPlan, LearnedOffsets, Push, WalkCommand, decode, encode
 from interfaces.robot import CONTROL_DT
 from orchestrator.trial import PushSpec, Recording
 from plant.sim.biped_sim import SimConfig
@@ -79,8 +80,10 @@ class InProcessStack:
             self.learner.step_end(job.samples, *step_ends(job.event, self.learner_params.gradient.foot_separation))
             self.learning_node.deliver(seq, copy.deepcopy(self.learner.models), self.learner.n_updates)
 
-    def episode(self, seed: int, duration: float, pushes: list[PushSpec] = ()) -> Recording:
-        """Reset with ``seed`` and run ``duration`` s (or until a fall); the learner keeps what it learned."""
+    def episode(self, seed: int, duration: float, pushes: list[PushSpec] = (),
+                on_tick: Callable[[int, FootstepPlan | None, LearnedOffsets | None], None] | None = None) -> Recording:
+        """Reset with ``seed`` and run ``duration`` s (or until a fall); the learner keeps what it learned.
+        ``on_tick(tick, plan, offsets)``, if given, sees the controllers' outputs of every tick."""
         self.plant.request_reset(seed)
         self.plant.advance(np.asarray(self.plant.sim.sense().joint_pos))
         start = self.plant.tick
@@ -100,6 +103,8 @@ class InProcessStack:
             if step is not None:
                 rec.steps.append(step)
                 self._learn(self.learning_node.step_job(step, self.command))
+            if on_tick is not None:
+                on_tick(self.plant.tick, plan, offsets)
             targets = wire(self.motion.tick(frame, self.command, plan, offsets, state))
             fall = self.plant.advance(np.asarray(targets.positions))
             rec.truth.append(self.plant.ground_truth())

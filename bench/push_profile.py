@@ -1,0 +1,178 @@
+"""`biped bench push-profile CAMPAIGN`: a campaign's push protocol in process, step by step.
+
+Runs the pushes of a campaign file (its modes, walk, push schedule, seed and
+``[learning]`` table) on ``orchestrator.inproc.InProcessStack`` with the
+campaign runner's protocol: the same blocks (``--workers`` as in the file), the
+same trial seeds (``campaign_runner.trial_seed``), each push at the earliest
+tick plus its delay, the next one ``settle`` s after a survived push, a fall
+ending the trial. Lockstep makes a service run a function of its seeds and
+pushes, so the outcomes are those of ``biped campaign run`` with the same file.
+
+What the campaign does not store, this prints per step after the push
+(synchronised at the push, the steps of the ``window`` found from the ground
+truth as the report does, over the survived pushes): the mean step-size error
+(m, world x, against the commanded step), the mean |error| (m), the trunk pitch
+at the step's end (deg), and what the controllers commanded for that step, read
+one tick before its support exchange: the analytic footstep x (m, support
+frame; ``learned``/``analytic``), the learned offsets dS_x (m) and dT (s), and
+the analytic time remaining (s). ``before`` is the same over the steps of the
+last 1.5 s before each push: the unpushed gait.
+
+Example (the Fig. 5 campaign, learned mode only, 30 pushes)::
+
+    biped bench push-profile campaigns/fig5.toml --modes learned --count 30 --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+from pathlib import Path
+
+import msgspec
+import numpy as np
+
+BEFORE_S = 1.5  # s before a push whose steps are the unpushed reference
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("campaign", type=Path, help="campaign file (campaigns/*.toml)")
+    parser.add_argument("--modes", default=None, help="comma list of the file's modes to run (default: all)")
+    parser.add_argument("--count", type=int, default=None, help="pushes per mode and repeat (default: the file's)")
+    parser.add_argument("--repeats", type=int, default=None, help="repeats (default: the file's)")
+    parser.add_argument("--params", default="{}", help="JSON object of further LearnerParams overrides")
+    parser.add_argument("--jobs", type=int, default=2, help="processes (blocks in parallel)")
+
+
+def _learner_params(c, extra: str):
+    from bench.learn_probe import learner_params
+
+    over = {"eta": c.learning.eta, "dimensions": c.learning.dimensions,
+            "theta_source": c.learning.theta_source, "use_phase": c.learning.use_phase}
+    over = {k: v for k, v in over.items() if v is not None}
+    return learner_params({**over, **json.loads(extra or "{}")})
+
+
+def run_block(job: tuple) -> list[dict]:
+    """One campaign block in process -> one row per push: fell, steps before and after."""
+    from interfaces import LEARNING_MODES
+    from interfaces.robot import CONTROL_DT
+    from orchestrator import gait_metrics
+    from orchestrator.campaign_runner import MAX_UNPUSHED_FALLS, trial_seed
+    from orchestrator.inproc import InProcessStack
+    from orchestrator.trial import PushSpec
+
+    c, block, extra = job
+    mode = block.pushes[0].mode
+    stack = InProcessStack.from_env(mode, c.walk.step_size, learning=mode in LEARNING_MODES,
+                                    learner_params=_learner_params(c, extra))
+    seen: dict[int, tuple] = {}
+
+    def on_tick(tick, plan, offsets):
+        seen[tick] = (plan.footstep[0] if plan else np.nan, plan.time_remaining if plan else np.nan,
+                      offsets.d_step[0] if offsets else 0.0, offsets.d_time if offsets else 0.0)
+
+    def steps_in(truth, k0: int, k1: int) -> list[dict]:
+        """The steps whose support exchange lies in ticks [k0, k1] (the window's own ground truth)."""
+        sel = [g for g in truth if k0 <= g.tick <= k1]
+        if len(sel) < 2:
+            return []
+        st = gait_metrics.find_steps(np.array([g.sole_heights for g in sel]), np.array([g.left_foot for g in sel]),
+                                     np.array([g.right_foot for g in sel]))
+        out, begin = [], sel[0].tick
+        for k, i in enumerate(st.index):
+            end = sel[i].tick
+            during = [seen[t][2] for t in range(begin, end) if t in seen]
+            out.append(dict(error=float(st.length[k, 0] - c.walk.step_size), pitch=float(sel[i].trunk_rpy[1]),
+                            commanded=(*seen.get(end - 1, (np.nan,) * 4), np.mean(during) if during else np.nan)))
+            begin = end
+        return out
+
+    p, ticks = c.push, (lambda s: int(round(s / CONTROL_DT)))
+    rows, pending, trials, unpushed_falls = [], list(block.pushes), 0, 0
+    while pending:
+        seed = trial_seed(c, pending[0].repeat, block.part, trials)
+        trials += 1
+        at, times = ticks(c.walk.startup), []
+        for k, push in enumerate(pending):
+            at += ticks(push.delay) + (ticks(p.settle) if k else 0)
+            times.append(at)
+        specs = [PushSpec(q.impulse, t * CONTROL_DT, tuple(p.direction), p.duration) for q, t in zip(pending, times)]
+        seen.clear()
+        rec = stack.episode(seed, (times[-1] + ticks(p.window)) * CONTROL_DT, specs, on_tick)
+        start, fall_tick = rec.truth[0].tick, (rec.fall.tick if rec.fall else None)
+        for push, t in zip(list(pending), times):
+            at_tick = start + t
+            if fall_tick is not None and fall_tick < at_tick:  # fell walking: a new trial, the same push
+                unpushed_falls += 1
+                if unpushed_falls == MAX_UNPUSHED_FALLS:  # the campaign stores it as invalid
+                    pending.remove(push)
+                    unpushed_falls = 0
+                break
+            unpushed_falls = 0
+            fell = fall_tick is not None and fall_tick <= at_tick + ticks(p.window)
+            rows.append(dict(mode=mode, repeat=push.repeat, index=push.index, impulse=push.impulse, fell=fell,
+                             before=steps_in(rec.truth, at_tick - ticks(BEFORE_S), at_tick),
+                             after=[] if fell else steps_in(rec.truth, at_tick, at_tick + ticks(p.window))))
+            pending.remove(push)
+            if fell:
+                break
+    return rows
+
+
+def _profile(rows: list[dict]) -> dict:
+    from orchestrator.report import fit_logistic, steps_to_settle, step_profile
+
+    survived = [r for r in rows if not r["fell"]]
+    prof = step_profile([np.array([[s["error"], s["pitch"]] for s in r["after"]]).reshape(-1, 2) for r in survived])
+    kmax = len(prof.k)
+    cmd = np.full((len(survived), kmax, 5), np.nan)
+    for i, r in enumerate(survived):
+        for k, s in enumerate(r["after"]):
+            cmd[i, k] = s["commanded"]
+    before = [s for r in rows for s in r["before"]]
+
+    def rnd(a, d=4):
+        return [None if not np.isfinite(v) else round(float(v), d) for v in a]
+
+    with np.errstate(all="ignore"):
+        mean_cmd = np.nanmean(cmd, axis=0) if kmax else np.zeros((0, 5))
+        pre_cmd = np.nanmean(np.array([s["commanded"] for s in before]).reshape(-1, 5), axis=0)
+    fit = fit_logistic([r["impulse"] for r in rows], [r["fell"] for r in rows])
+    return {"pushes": len(rows), "falls": sum(r["fell"] for r in rows), "j50": fit.label(),
+            "fell": {f'{r["repeat"]}/{r["index"]}': r["fell"] for r in rows},
+            "settled_from_step": steps_to_settle(prof),
+            "error_steps_1_3": round(float(np.nanmean(prof.abs_err_mean[:3])), 4) if kmax else None,
+            "per_step": {"n": prof.n.tolist(), "error_mean": rnd(prof.err_mean), "abs_error": rnd(prof.abs_err_mean),
+                         "pitch_deg": rnd(np.degrees(prof.pitch_mean), 2), "footstep_x": rnd(mean_cmd[:, 0]),
+                         "time_remaining": rnd(mean_cmd[:, 1], 3), "d_step_x": rnd(mean_cmd[:, 2]),
+                         "d_time": rnd(mean_cmd[:, 3]), "d_step_x_during": rnd(mean_cmd[:, 4])},
+            "before": {"steps": len(before), "error_mean": round(float(np.mean([s["error"] for s in before])), 4)
+                       if before else None, "footstep_x": rnd(pre_cmd[:1])[0], "d_step_x": rnd(pre_cmd[2:3])[0],
+                       "d_time": rnd(pre_cmd[3:4])[0]}}
+
+
+def run(args: argparse.Namespace) -> dict:
+    from orchestrator.campaign import load, plan
+    from orchestrator.campaign_runner import blocks
+    from orchestrator.report import paired_falls
+
+    c, _ = load(args.campaign)
+    modes = args.modes.split(",") if args.modes else c.modes
+    unknown = set(modes) - set(c.modes)
+    if unknown:
+        raise SystemExit(f"{args.campaign}: modes {sorted(unknown)} are not in the file's {c.modes}")
+    push = msgspec.structs.replace(c.push, count=args.count or c.push.count)
+    c = msgspec.structs.replace(c, modes=modes, push=push, repeats=args.repeats or c.repeats)
+    jobs = [(c, b, args.params) for b in blocks(plan(c), c.workers)]
+    if args.jobs > 1:
+        with mp.get_context("spawn").Pool(args.jobs) as pool:
+            per_block = pool.map(run_block, jobs)
+    else:
+        per_block = [run_block(j) for j in jobs]
+    rows = [r for block_rows in per_block for r in block_rows]
+    fell = {m: {(r["repeat"], r["index"]): r["fell"] for r in rows if r["mode"] == m} for m in modes}
+    return {"campaign": str(args.campaign), "params": args.params,
+            "modes": {m: _profile([r for r in rows if r["mode"] == m]) for m in modes},
+            "paired": {f"{a} vs {b}": paired_falls(fell[a], fell[b]).__dict__ for a, b in zip(modes, modes[1:])}}
