@@ -15,8 +15,10 @@ truth as the report does, over the survived pushes): the mean step-size error
 at the step's end (deg), and what the controllers commanded for that step, read
 one tick before its support exchange: the analytic footstep x (m, support
 frame; ``learned``/``analytic``), the learned offsets dS_x (m) and dT (s), and
-the analytic time remaining (s). ``before`` is the same over the steps of the
-last 1.5 s before each push: the unpushed gait.
+the analytic time remaining (s). ``after_push`` is the mean time course every
+0.1 s from the push: CoM velocity x (m/s, world), trunk pitch (deg), analytic
+footstep x (m), dS_x (m), dT (s). ``before`` is the per-step values over the
+steps of the last 1.5 s before each push: the unpushed gait.
 
 Example (the Fig. 5 campaign, learned mode only, 30 pushes)::
 
@@ -28,12 +30,14 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import warnings
 from pathlib import Path
 
 import msgspec
 import numpy as np
 
 BEFORE_S = 1.5  # s before a push whose steps are the unpushed reference
+TRACE_DT = 0.1  # s between the samples of the time course after a push
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -41,6 +45,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modes", default=None, help="comma list of the file's modes to run (default: all)")
     parser.add_argument("--count", type=int, default=None, help="pushes per mode and repeat (default: the file's)")
     parser.add_argument("--repeats", type=int, default=None, help="repeats (default: the file's)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="the campaign's --workers, which splits the non-learning modes (default: the file's)")
     parser.add_argument("--params", default="{}", help="JSON object of further LearnerParams overrides")
     parser.add_argument("--jobs", type=int, default=2, help="processes (blocks in parallel)")
 
@@ -48,10 +54,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def _learner_params(c, extra: str):
     from bench.learn_probe import learner_params
 
-    over = {"eta": c.learning.eta, "dimensions": c.learning.dimensions,
-            "theta_source": c.learning.theta_source, "use_phase": c.learning.use_phase}
-    over = {k: v for k, v in over.items() if v is not None}
-    return learner_params({**over, **json.loads(extra or "{}")})
+    return learner_params({**c.learning.overrides(), **json.loads(extra or "{}")})
 
 
 def run_block(job: tuple) -> list[dict]:
@@ -90,6 +93,17 @@ def run_block(job: tuple) -> list[dict]:
         return out
 
     p, ticks = c.push, (lambda s: int(round(s / CONTROL_DT)))
+
+    def trace(truth, at_tick: int) -> list[tuple]:
+        """Every TRACE_DT from the push to the window's end: CoM x velocity (m/s, world), trunk pitch (rad)
+        and the commanded values of ``on_tick``."""
+        by_tick = {g.tick: g for g in truth}
+        out = []
+        for k in range(at_tick, at_tick + ticks(p.window) + 1, ticks(TRACE_DT)):
+            g = by_tick.get(k)
+            out.append((g.com_vel[0], g.trunk_rpy[1], *seen.get(k, (np.nan,) * 4)) if g else (np.nan,) * 6)
+        return out
+
     rows, pending, trials, unpushed_falls = [], list(block.pushes), 0, 0
     while pending:
         seed = trial_seed(c, pending[0].repeat, block.part, trials)
@@ -114,7 +128,8 @@ def run_block(job: tuple) -> list[dict]:
             fell = fall_tick is not None and fall_tick <= at_tick + ticks(p.window)
             rows.append(dict(mode=mode, repeat=push.repeat, index=push.index, impulse=push.impulse, fell=fell,
                              before=steps_in(rec.truth, at_tick - ticks(BEFORE_S), at_tick),
-                             after=[] if fell else steps_in(rec.truth, at_tick, at_tick + ticks(p.window))))
+                             after=[] if fell else steps_in(rec.truth, at_tick, at_tick + ticks(p.window)),
+                             trace=None if fell else trace(rec.truth, at_tick)))
             pending.remove(push)
             if fell:
                 break
@@ -136,7 +151,9 @@ def _profile(rows: list[dict]) -> dict:
     def rnd(a, d=4):
         return [None if not np.isfinite(v) else round(float(v), d) for v in a]
 
-    with np.errstate(all="ignore"):
+    with warnings.catch_warnings():  # all-NaN columns (no plan in open loop) average to NaN -> None
+        warnings.simplefilter("ignore", RuntimeWarning)
+        course = np.nanmean(np.array([r["trace"] for r in survived]), axis=0) if survived else np.zeros((0, 6))
         mean_cmd = np.nanmean(cmd, axis=0) if kmax else np.zeros((0, 5))
         pre_cmd = np.nanmean(np.array([s["commanded"] for s in before]).reshape(-1, 5), axis=0)
     fit = fit_logistic([r["impulse"] for r in rows], [r["fell"] for r in rows])
@@ -148,8 +165,13 @@ def _profile(rows: list[dict]) -> dict:
                          "pitch_deg": rnd(np.degrees(prof.pitch_mean), 2), "footstep_x": rnd(mean_cmd[:, 0]),
                          "time_remaining": rnd(mean_cmd[:, 1], 3), "d_step_x": rnd(mean_cmd[:, 2]),
                          "d_time": rnd(mean_cmd[:, 3]), "d_step_x_during": rnd(mean_cmd[:, 4])},
+            "after_push": {"t": [round(k * TRACE_DT, 2) for k in range(len(course))], "com_vel_x": rnd(course[:, 0], 3),
+                           "pitch_deg": rnd(np.degrees(course[:, 1]), 2), "footstep_x": rnd(course[:, 2]),
+                           "d_step_x": rnd(course[:, 4]), "d_time": rnd(course[:, 5])},
             "before": {"steps": len(before), "error_mean": round(float(np.mean([s["error"] for s in before])), 4)
-                       if before else None, "footstep_x": rnd(pre_cmd[:1])[0], "d_step_x": rnd(pre_cmd[2:3])[0],
+                       if before else None,
+                       "pitch_deg": round(float(np.degrees(np.mean([s["pitch"] for s in before]))), 2) if before else None,
+                       "footstep_x": rnd(pre_cmd[:1])[0], "d_step_x": rnd(pre_cmd[2:3])[0],
                        "d_time": rnd(pre_cmd[3:4])[0]}}
 
 
@@ -165,7 +187,7 @@ def run(args: argparse.Namespace) -> dict:
         raise SystemExit(f"{args.campaign}: modes {sorted(unknown)} are not in the file's {c.modes}")
     push = msgspec.structs.replace(c.push, count=args.count or c.push.count)
     c = msgspec.structs.replace(c, modes=modes, push=push, repeats=args.repeats or c.repeats)
-    jobs = [(c, b, args.params) for b in blocks(plan(c), c.workers)]
+    jobs = [(c, b, args.params) for b in blocks(plan(c), args.workers or c.workers)]
     if args.jobs > 1:
         with mp.get_context("spawn").Pool(args.jobs) as pool:
             per_block = pool.map(run_block, jobs)

@@ -28,6 +28,7 @@ A campaign is a TOML file (see ``campaigns/quick.toml``)::
     dimensions = ["sagittal", "lateral", "timing"]
     theta_source = "trunk"              # "trunk" | "com" (default: the learner's, "com")
     use_phase = true                    # step phase as a further input (default: the learner's, false)
+    init_D = 3.0                        # LWPR initial distance metric: receptive-field width (default: the learner's, 1)
 
 A fall ends the trial: the plant is reset and the campaign goes on with the
 next push after ``startup``. The impulses and delays are drawn once from
@@ -81,6 +82,13 @@ class Learning(msgspec.Struct, forbid_unknown_fields=True):
         default_factory=lambda: ["sagittal", "lateral", "timing"])
     theta_source: Literal["trunk", "com"] | None = None  # None: the learner's default
     use_phase: bool | None = None  # None: the learner's default
+    init_D: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] | None = None  # None: the learner's default
+
+    def overrides(self) -> dict:
+        """The LearnerParams fields this table sets (services/learning/learner.py)."""
+        out = {"dimensions": tuple(self.dimensions)}
+        out.update({k: v for k in ("eta", "theta_source", "use_phase", "init_D") if (v := getattr(self, k)) is not None})
+        return out
 
 
 class Campaign(msgspec.Struct, forbid_unknown_fields=True):

@@ -296,13 +296,12 @@ class Worker:
 
 def learning_env(c: Campaign) -> dict[str, str]:
     """The learning service's environment for the campaign's [learning] table (services/learning/service.py)."""
-    env = {"BIPED_LEARNING_DIMENSIONS": ",".join(c.learning.dimensions)}
-    if c.learning.eta is not None:
-        env["BIPED_LEARNING_ETA"] = str(c.learning.eta)
-    inputs = {k: v for k, v in (("theta_source", c.learning.theta_source), ("use_phase", c.learning.use_phase))
-              if v is not None}
-    if inputs:
-        env["BIPED_LEARNING"] = json.dumps(inputs)
+    over = c.learning.overrides()
+    env = {"BIPED_LEARNING_DIMENSIONS": ",".join(over.pop("dimensions"))}
+    if "eta" in over:
+        env["BIPED_LEARNING_ETA"] = str(over.pop("eta"))
+    if over:
+        env["BIPED_LEARNING"] = json.dumps(over)
     return env
 
 

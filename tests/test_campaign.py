@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import signal
@@ -68,13 +69,15 @@ def test_learning_table_reaches_the_learning_service_environment(tmp_path):
     from orchestrator.campaign_runner import learning_env
     from services.learning.service import params_from_env
 
-    text = GOOD.format(count=2) + '[learning]\neta = 0.2\ndimensions = ["sagittal"]\ntheta_source = "trunk"\nuse_phase = true\n'
+    text = (GOOD.format(count=2) + '[learning]\neta = 0.2\ndimensions = ["sagittal"]\ntheta_source = "trunk"\n'
+            'use_phase = true\ninit_D = 3.0\n')
     env = learning_env(cf.load(write(tmp_path, text))[0])
     p = params_from_env(env)
-    assert (p.eta, p.dimensions, p.theta_source, p.use_phase) == (0.2, ("sagittal",), "trunk", True)
+    assert (p.eta, p.dimensions, p.theta_source, p.use_phase, p.init_D) == (0.2, ("sagittal",), "trunk", True, 3.0)
     plain = params_from_env(learning_env(cf.load(write(tmp_path, GOOD.format(count=2)))[0]))
     default = type(p)()
-    assert (plain.eta, plain.theta_source, plain.use_phase) == (default.eta, default.theta_source, default.use_phase)
+    assert ((plain.eta, plain.theta_source, plain.use_phase, plain.init_D)
+            == (default.eta, default.theta_source, default.use_phase, default.init_D))
 
 
 def test_plan_is_paired_across_modes_and_reproducible(tmp_path):
@@ -249,3 +252,10 @@ def test_a_campaign_rerun_measures_the_same_pushes(tmp_path, private_config):
     assert len(outcomes[0]) == 12 and all(r[3] == 1 for r in outcomes[0])
     assert 0 < sum(r[4] for r in outcomes[0]) < 12  # some pushes fell, some did not
     assert outcomes[0] == outcomes[1]
+    # the in-process replay of the campaign (biped bench push-profile) measures the same outcomes
+    from bench import push_profile
+
+    replay = push_profile.run(argparse.Namespace(campaign=write(tmp_path, REPRODUCIBLE), modes=None, count=None,
+                                                 repeats=None, workers=2, params="{}", jobs=1))
+    stored = {(r[0], f"{r[1]}/{r[2]}"): bool(r[4]) for r in outcomes[0]}
+    assert stored == {(m, k): f for m, v in replay["modes"].items() for k, f in v["fell"].items()}
