@@ -80,6 +80,12 @@ def test_learning_table_reaches_the_learning_service_environment(tmp_path):
             == (default.eta, default.theta_source, default.use_phase, default.init_D))
 
 
+@pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "campaigns").glob("*.toml")), ids=lambda p: p.name)
+def test_the_shipped_campaign_files_are_valid(path):
+    c, _ = cf.load(path)
+    assert len(cf.plan(c)) == len(c.modes) * c.repeats * c.push.count
+
+
 def test_plan_is_paired_across_modes_and_reproducible(tmp_path):
     c, digest = cf.load(write(tmp_path, GOOD.format(count=6).replace('["open_loop"]', '["open_loop", "analytic"]')))
     plan = cf.plan(c)
