@@ -160,7 +160,8 @@ def _profile(rows: list[dict]) -> dict:
     return {"pushes": len(rows), "falls": sum(r["fell"] for r in rows), "j50": fit.label(),
             "fell": {f'{r["repeat"]}/{r["index"]}': r["fell"] for r in rows},
             "settled_from_step": steps_to_settle(prof),
-            "error_steps_1_3": round(float(np.nanmean(prof.abs_err_mean[:3])), 4) if kmax else None,
+            "error_steps_1_3": round(float(np.mean([s["error"] for r in survived for s in r["after"][:3]])), 4)
+            if kmax else None,  # m, mean error over the first 3 steps, as the campaign report
             "per_step": {"n": prof.n.tolist(), "error_mean": rnd(prof.err_mean), "abs_error": rnd(prof.abs_err_mean),
                          "pitch_deg": rnd(np.degrees(prof.pitch_mean), 2), "footstep_x": rnd(mean_cmd[:, 0]),
                          "time_remaining": rnd(mean_cmd[:, 1], 3), "d_step_x": rnd(mean_cmd[:, 2]),
