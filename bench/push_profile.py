@@ -177,11 +177,14 @@ def _profile(rows: list[dict]) -> dict:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from orchestrator.campaign import load, plan
+    from orchestrator.campaign import CampaignError, load, plan
     from orchestrator.campaign_runner import blocks
     from orchestrator.report import paired_falls
 
-    c, _ = load(args.campaign)
+    try:
+        c, _ = load(args.campaign)
+    except CampaignError as exc:
+        raise SystemExit(f"biped bench push-profile: {exc}") from None
     modes = args.modes.split(",") if args.modes else c.modes
     unknown = set(modes) - set(c.modes)
     if unknown:
