@@ -62,7 +62,7 @@ def run_block(job: tuple) -> list[dict]:
     from interfaces import LEARNING_MODES
     from interfaces.robot import CONTROL_DT
     from orchestrator import gait_metrics
-    from orchestrator.campaign_runner import MAX_UNPUSHED_FALLS, trial_seed
+    from orchestrator.campaign_runner import MAX_UNPUSHED_FALLS, to_ticks, trial_seed
     from orchestrator.inproc import InProcessStack
     from orchestrator.trial import PushSpec
 
@@ -76,9 +76,9 @@ def run_block(job: tuple) -> list[dict]:
         seen[tick] = (plan.footstep[0] if plan else np.nan, plan.time_remaining if plan else np.nan,
                       offsets.d_step[0] if offsets else 0.0, offsets.d_time if offsets else 0.0)
 
-    def steps_in(truth, k0: int, k1: int) -> list[dict]:
+    def steps_in(by_tick: dict, k0: int, k1: int) -> list[dict]:
         """The steps whose support exchange lies in ticks [k0, k1] (the window's own ground truth)."""
-        sel = [g for g in truth if k0 <= g.tick <= k1]
+        sel = [by_tick[k] for k in range(k0, k1 + 1) if k in by_tick]
         if len(sel) < 2:
             return []
         st = gait_metrics.find_steps(np.array([g.sole_heights for g in sel]), np.array([g.left_foot for g in sel]),
@@ -92,14 +92,13 @@ def run_block(job: tuple) -> list[dict]:
             begin = end
         return out
 
-    p, ticks = c.push, (lambda s: int(round(s / CONTROL_DT)))
+    p = c.push
 
-    def trace(truth, at_tick: int) -> list[tuple]:
+    def trace(by_tick: dict, at_tick: int) -> list[tuple]:
         """Every TRACE_DT from the push to the window's end: CoM x velocity (m/s, world), trunk pitch (rad)
         and the commanded values of ``on_tick``."""
-        by_tick = {g.tick: g for g in truth}
         out = []
-        for k in range(at_tick, at_tick + ticks(p.window) + 1, ticks(TRACE_DT)):
+        for k in range(at_tick, at_tick + to_ticks(p.window) + 1, to_ticks(TRACE_DT)):
             g = by_tick.get(k)
             out.append((g.com_vel[0], g.trunk_rpy[1], *seen.get(k, (np.nan,) * 4)) if g else (np.nan,) * 6)
         return out
@@ -108,14 +107,15 @@ def run_block(job: tuple) -> list[dict]:
     while pending:
         seed = trial_seed(c, pending[0].repeat, block.part, trials)
         trials += 1
-        at, times = ticks(c.walk.startup), []
+        at, times = to_ticks(c.walk.startup), []
         for k, push in enumerate(pending):
-            at += ticks(push.delay) + (ticks(p.settle) if k else 0)
+            at += to_ticks(push.delay) + (to_ticks(p.settle) if k else 0)
             times.append(at)
         specs = [PushSpec(q.impulse, t * CONTROL_DT, tuple(p.direction), p.duration) for q, t in zip(pending, times)]
         seen.clear()
-        rec = stack.episode(seed, (times[-1] + ticks(p.window)) * CONTROL_DT, specs, on_tick)
+        rec = stack.episode(seed, (times[-1] + to_ticks(p.window)) * CONTROL_DT, specs, on_tick)
         start, fall_tick = rec.truth[0].tick, (rec.fall.tick if rec.fall else None)
+        by_tick = {g.tick: g for g in rec.truth}
         for push, t in zip(list(pending), times):
             at_tick = start + t
             if fall_tick is not None and fall_tick < at_tick:  # fell walking: a new trial, the same push
@@ -125,11 +125,11 @@ def run_block(job: tuple) -> list[dict]:
                     unpushed_falls = 0
                 break
             unpushed_falls = 0
-            fell = fall_tick is not None and fall_tick <= at_tick + ticks(p.window)
+            fell = fall_tick is not None and fall_tick <= at_tick + to_ticks(p.window)
             rows.append(dict(mode=mode, repeat=push.repeat, index=push.index, impulse=push.impulse, fell=fell,
-                             before=steps_in(rec.truth, at_tick - ticks(BEFORE_S), at_tick),
-                             after=[] if fell else steps_in(rec.truth, at_tick, at_tick + ticks(p.window)),
-                             trace=None if fell else trace(rec.truth, at_tick)))
+                             before=steps_in(by_tick, at_tick - to_ticks(BEFORE_S), at_tick),
+                             after=[] if fell else steps_in(by_tick, at_tick, at_tick + to_ticks(p.window)),
+                             trace=None if fell else trace(by_tick, at_tick)))
             pending.remove(push)
             if fell:
                 break

@@ -62,6 +62,11 @@ def code_version() -> str:
     return version("biped")
 
 
+def to_ticks(seconds: float) -> int:
+    """A campaign time (s) in control ticks."""
+    return int(round(seconds / CONTROL_DT))
+
+
 def robot_name(c: Campaign, worker: int) -> str:
     """``<campaign>-w<i>``: campaigns sharing one router never share a robot namespace."""
     safe = "".join(ch if ch.isalnum() or ch in "_-" else "_" for ch in c.name)[:24]
@@ -197,13 +202,13 @@ class Worker:
                         self._start_stack(mode, push.repeat)
                         seed = trial_seed(self.c, push.repeat, block.part, trials)
                         trials += 1
-                        earliest = self._new_trial(mode, seed) + self._ticks(self.c.walk.startup)
+                        earliest = self._new_trial(mode, seed) + to_ticks(self.c.walk.startup)
                         sent_ahead = None  # the reset dropped whatever was pending
-                    at_tick = earliest + self._ticks(push.delay)
+                    at_tick = earliest + to_ticks(push.delay)
                     if sent_ahead != (push.index, at_tick):
                         self._send_push(push, at_tick)
                     if following is not None:  # ahead: it must reach the plant before its tick, however slow we are
-                        ahead = at_tick + self._ticks(self.c.push.settle) + self._ticks(following.delay)
+                        ahead = at_tick + to_ticks(self.c.push.settle) + to_ticks(following.delay)
                         sent_ahead = (following.index, ahead)
                         self._send_push(following, ahead)
                     result, fell_before = self._measure(mode, push, at_tick)
@@ -223,13 +228,10 @@ class Worker:
                     result = self._invalid(push)
                 self._record(result)
                 if result.valid and not result.fell:
-                    earliest = result.at_tick + self._ticks(self.c.push.settle)
+                    earliest = result.at_tick + to_ticks(self.c.push.settle)
                 else:
                     earliest = None
                 break
-
-    def _ticks(self, seconds: float) -> int:
-        return int(round(seconds / CONTROL_DT))
 
     def _send_push(self, push: PlannedPush, at_tick: int) -> None:
         p = self.c.push
@@ -238,7 +240,7 @@ class Worker:
     def _measure(self, mode: str, push: PlannedPush, at_tick: int) -> tuple[PushResult | None, bool]:
         """Watch the outcome window of the push at ``at_tick`` -> (result, fell before the push)."""
         p = self.c.push
-        end = at_tick + self._ticks(p.window)
+        end = at_tick + to_ticks(p.window)
         window: list[GroundTruth] = []
         fall: FallEvent | None = None
         while True:
