@@ -40,16 +40,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def learner_params(overrides: str | dict):
-    """LearnerParams from a JSON object (text or parsed) of field overrides; ``gradient`` a nested object."""
-    from services.learning.learner import LearnerParams
-    from services.learning import gradient as G
+    """LearnerParams from a JSON object (text or parsed) of field overrides (services/learning/learner.py)."""
+    from services.learning.learner import learner_params as from_overrides
 
-    over = dict(json.loads(overrides or "{}") if isinstance(overrides, str) else overrides)
-    if "gradient" in over:
-        over["gradient"] = G.GradientParams(**over["gradient"])
-    if "dimensions" in over:
-        over["dimensions"] = tuple(over["dimensions"])
-    return LearnerParams(**over)
+    return from_overrides(json.loads(overrides or "{}") if isinstance(overrides, str) else overrides)
 
 
 def one_seed(job: tuple) -> dict:

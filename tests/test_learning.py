@@ -283,3 +283,15 @@ def test_the_robot_on_the_floor_teaches_nothing():
     assert node.fall_job(FallEvent(tick=25, t=0.25, reason="tilt", episode=1), cmd) is None  # once per episode
     node.tick(_state(5, episode=2), cmd)  # the next episode learns again
     assert node.step_job(_step_event(9, episode=2), cmd) is not None
+
+
+def test_learner_parameters_from_overrides_are_checked():
+    from services.learning.learner import learner_params
+    from services.learning.service import params_from_env
+
+    p = params_from_env({"BIPED_LEARNING": '{"gradient": {"quiet_band": 0.01}}', "BIPED_LEARNING_DIMENSIONS": "sagittal"})
+    assert (p.gradient.quiet_band, p.dimensions) == (0.01, ("sagittal",))
+    for bad, message in (({"bogus": 1}, "unknown fields"), ({"dimensions": ["pitch"]}, "unknown \\['pitch'\\]"),
+                         ({"gradient": {"x": 1}}, "unknown gradient fields")):
+        with pytest.raises(ValueError, match=message):
+            learner_params(bad)

@@ -61,7 +61,7 @@ off the control path and queries copies of its models.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -112,6 +112,26 @@ def features(pitch: float, pitch_rate: float, roll: float, roll_rate: float, sup
     outward = 1.0 if support == "right" else -1.0
     return Sample(pitch, pitch_rate, outward * roll, outward * roll_rate, command[0], command[1],
                   time_in_step / params.nominal_step_time, outward)
+
+
+def learner_params(overrides: dict) -> LearnerParams:
+    """LearnerParams with the fields of ``overrides`` replaced (``gradient`` a nested object of GradientParams
+    fields); unknown fields or dimensions are a ValueError."""
+    over = dict(overrides)
+    unknown = set(over) - {f.name for f in fields(LearnerParams)}
+    if unknown:
+        raise ValueError(f"learning parameters: unknown fields {sorted(unknown)}")
+    if "dimensions" in over:
+        over["dimensions"] = tuple(over["dimensions"])
+        bad = set(over["dimensions"]) - set(DIMENSIONS)
+        if bad:
+            raise ValueError(f"learning dimensions: unknown {sorted(bad)}; known {DIMENSIONS}")
+    if "gradient" in over:
+        unknown = set(over["gradient"]) - {f.name for f in fields(G.GradientParams)}
+        if unknown:
+            raise ValueError(f"learning parameters: unknown gradient fields {sorted(unknown)}")
+        over["gradient"] = G.GradientParams(**over["gradient"])
+    return LearnerParams(**over)
 
 
 def update_delay_ticks(p: LearnerParams, control_dt: float) -> int:

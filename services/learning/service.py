@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import bisect
 import collections
-import dataclasses
 import json
 import logging
 import multiprocessing as mp
@@ -37,7 +36,7 @@ from typing import NamedTuple
 from interfaces import LEARNING_MODES, FallEvent, LearnedOffsets, StateEstimate, StepEvent, WalkCommand, keys
 from services.learning import gradient as G
 from interfaces.robot import CONTROL_DT
-from services.learning.learner import (DIMENSIONS, LearnerParams, Sample, WalkLearner, com_angles, features,
+from services.learning.learner import (LearnerParams, Sample, WalkLearner, com_angles, features, learner_params,
                                       query, update_delay_ticks)
 from services.learning.store import ModelStore, ModelStoreError
 from services.runtime import RuntimeConfig, Service
@@ -51,14 +50,8 @@ def params_from_env(env=os.environ) -> LearnerParams:
     if "BIPED_LEARNING_ETA" in env:
         overrides["eta"] = float(env["BIPED_LEARNING_ETA"])
     if "BIPED_LEARNING_DIMENSIONS" in env:
-        overrides["dimensions"] = tuple(d for d in env["BIPED_LEARNING_DIMENSIONS"].split(",") if d)
-    unknown = set(overrides) - {f.name for f in dataclasses.fields(LearnerParams)}
-    if unknown:
-        raise ValueError(f"learning parameters: unknown fields {sorted(unknown)}")
-    bad = set(overrides.get("dimensions", ())) - set(DIMENSIONS)
-    if bad:
-        raise ValueError(f"learning dimensions: unknown {sorted(bad)}; known {DIMENSIONS}")
-    return LearnerParams(**overrides)
+        overrides["dimensions"] = [d for d in env["BIPED_LEARNING_DIMENSIONS"].split(",") if d]
+    return learner_params(overrides)
 
 
 def model_dir(robot: str) -> Path:
