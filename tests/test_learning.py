@@ -69,6 +69,32 @@ def test_timing_gradient_shortens_after_a_large_error_and_relaxes_otherwise():
     assert G.timing_gradient(0.0, 0.0, -0.05, P) == pytest.approx(0.05)  # back toward nominal
 
 
+def test_signed_timing_steps_sooner_only_where_that_lowers_the_capture_error():
+    signed = G.GradientParams(timing_direction=True)
+    pushed = end(com=0.05, vel=0.4)  # the CoM diverges forward over the old foot
+    assert G.timing_sign(0.06, 0.0, pushed, end(), signed) == 1.0  # too short and falling forward: sooner
+    assert G.timing_sign(-0.06, 0.0, pushed, end(), signed) == -1.0  # overshot while still moving forward: later
+    assert G.timing_sign(-0.06, 0.0, end(com=-0.05, vel=-0.4), end(), signed) == 1.0  # pushed from the front
+    assert G.timing_sign(0.0, 0.06, pushed, end(com=0.05, vel=0.2), signed) == 1.0  # the larger error's axis
+    assert G.timing_sign(-0.06, 0.0, pushed, end(), P) == 1.0  # off: always sooner
+    assert G.timing_gradient(-0.06, 0.0, 0.0, signed, -1.0) == pytest.approx(P.timing_gain * 0.04)  # s: later
+
+
+def test_capture_input_tells_a_braked_com_from_a_moving_one():
+    """With capture_input the sagittal model sees the CoM capture point too: the same trunk pitch teaches a
+    longer step where the CoM still moves forward and nothing where it has stopped."""
+    p = LearnerParams(dimensions=("sagittal",), theta_source="trunk", capture_input=True)
+    learner = WalkLearner(p)
+    run_steps(learner, 6, 0.0, 0.0)
+    moving = [features(0.1, 0.0, 0.0, 0.0, "left", 0.01 * i, (0.0, 0.0, 0.0), p, (0.1, 0.0)) for i in range(45)]
+    learner.step_end(moving, end(0.1, 0.0, 0.1, 0.0, 0.0, 0.0), end(0.0, 0.0, 0.05, 0.0, 0.11, 0.11))
+    at = features(0.1, 0.0, 0.0, 0.0, "left", 0.2, (0.0, 0.0, 0.0), p, (0.1, 0.0))
+    still = features(0.1, 0.0, 0.0, 0.0, "left", 0.2, (0.0, 0.0, 0.0), p, (-0.3, 0.0))
+    assert learner.models["sagittal"].n_in == 4
+    assert query(learner.models, at, p)[0] > 0.01
+    assert query(learner.models, still, p)[0] < 0.5 * query(learner.models, at, p)[0]
+
+
 def run_steps(learner: WalkLearner, n: int, theta: float, rate: float, step: float = 0.0):
     p = learner.params
     for _ in range(n):

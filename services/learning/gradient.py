@@ -53,6 +53,15 @@ direction. G_T = -k_T max(0, |G| - deadband) over the larger of the sagittal and
 lateral errors: a step with a large capture error should have come sooner; on
 quiet steps G_T = -W_T (decay to the nominal timing where nothing happens).
 
+With ``timing_direction`` the sign follows the LIPM instead: the capture point
+over the old foot diverges as d(xi_E)/dT = omega xi_E, so an exchange dT earlier
+changes G by -omega xi_E dT. Stepping sooner lowers |G| only where G and xi_E
+share a sign (a push from behind: G > 0, xi_E > 0; from the front: both < 0);
+a capture step that overshot (G < 0 while the CoM still moves forward, xi_E > 0)
+should have come later. G_T = -k_T s max(0, |G| - deadband) with
+s = sign(G xi_E) of the axis with the larger |G|, xi_E from the estimated CoM
+(the physical divergence, whatever the theta source).
+
 Clipping: theta_E to +-theta_clip (trunk source; a step ending while falling still
 teaches, bounded), G to +-max_step, G_T to +-max_dt.
 
@@ -85,6 +94,7 @@ class GradientParams:
     timing_gain: float = 1.5  # s/m, k_T
     timing_deadband: float = 0.02  # m
     quiet_band: float = 0.02  # m, steps with |G| below this are "quiet": W relaxes to zero there (G_i = -W(x_i))
+    timing_direction: bool = False  # sooner only where sooner lowers |G|, later elsewhere (timing_sign)
 
     @property
     def omega(self) -> float:
@@ -130,8 +140,20 @@ def update_reference(xi_ref: float, xi: float, n_steps: int, p: GradientParams) 
     return xi_ref + p.ref_rate * (xi - xi_ref)
 
 
-def timing_gradient(g_sagittal: float, g_lateral: float, current: float, p: GradientParams) -> float:
-    """G_T (s): shorten steps that ended with a large capture error; relax to nominal elsewhere."""
+def timing_sign(g_sagittal: float, g_lateral: float, sagittal: StepEnd, lateral: StepEnd,
+                p: GradientParams) -> float:
+    """+1 where an earlier exchange would have lowered |G| (see the module docstring), -1 where a later one;
+    always +1 without ``timing_direction``."""
+    if not p.timing_direction:
+        return 1.0
+    g, end = (g_sagittal, sagittal) if abs(g_sagittal) >= abs(g_lateral) else (g_lateral, lateral)
+    return math.copysign(1.0, g * (end.com + end.com_vel / p.omega))
+
+
+def timing_gradient(g_sagittal: float, g_lateral: float, current: float, p: GradientParams,
+                    direction: float = 1.0) -> float:
+    """G_T (s): move the exchange of steps that ended with a large capture error (sooner for
+    ``direction`` +1, later for -1); relax to nominal elsewhere."""
     err = max(abs(g_sagittal), abs(g_lateral)) - p.timing_deadband
-    g_t = -p.timing_gain * err if err > 0 else -current
+    g_t = -p.timing_gain * err * direction if err > 0 else -current
     return min(max(g_t, -p.max_dt), p.max_dt)

@@ -19,7 +19,11 @@ timing       pitch, pitch rate, outward roll, outward         dT, s
 
 "Outward" = toward the swing foot's side (+y when the left foot swings), so one
 lateral model serves both feet. The optional step phase (time in step / nominal
-step time, ``use_phase``) lets the model tell an early push from a late one.
+step time, ``use_phase``) lets the model tell an early push from a late one. The
+optional ``capture_input`` adds the estimated CoM capture point over the support
+foot (x for sagittal, outward for lateral, both for timing; normalised by 0.1 m),
+so that a trunk still pitched forward can be told apart from a CoM still moving
+forward (after a braking capture step the first stays while the second is gone).
 theta is the trunk angle (``theta_source = "trunk"``, the paper's choice) or the
 angle of the CoM over the support foot (``"com"``: atan(x/z), rate v/z, so
 h theta + (h/omega) theta_dot is about the capture point). Outputs are clipped
@@ -77,6 +81,8 @@ class LearnerParams:
     dimensions: tuple[str, ...] = DIMENSIONS  # which instances learn (the others stay zero)
     theta_source: str = "com"  # "trunk" | "com"
     use_phase: bool = False  # step phase as a further input
+    capture_input: bool = False  # the estimated CoM capture point over the support foot as a further input
+    capture_norm: float = 0.1  # m
     nominal_step_time: float = 0.45  # s, normalises the step phase
     theta_norm: float = 0.1  # rad
     rate_norm: float = 1.0  # rad/s
@@ -104,14 +110,18 @@ class Sample:
     step_y: float
     phase: float
     outward: float  # +1 when the left foot swings, -1 when the right one does
+    capture_x: float = 0.0  # m, estimated CoM capture point over the support foot (capture_input)
+    capture_out: float = 0.0  # m, its outward component
 
 
 def features(pitch: float, pitch_rate: float, roll: float, roll_rate: float, support: str,
-             time_in_step: float, command: tuple[float, float, float], params: LearnerParams) -> Sample:
-    """The learner's view of one tick: trunk (or CoM) angles in the sagittal and outward frames."""
+             time_in_step: float, command: tuple[float, float, float], params: LearnerParams,
+             capture: tuple[float, float] = (0.0, 0.0)) -> Sample:
+    """The learner's view of one tick: trunk (or CoM) angles in the sagittal and outward frames;
+    ``capture`` (x, y m) the CoM capture point over the support foot."""
     outward = 1.0 if support == "right" else -1.0
     return Sample(pitch, pitch_rate, outward * roll, outward * roll_rate, command[0], command[1],
-                  time_in_step / params.nominal_step_time, outward)
+                  time_in_step / params.nominal_step_time, outward, capture[0], outward * capture[1])
 
 
 def learner_params(overrides: dict) -> LearnerParams:
@@ -153,6 +163,9 @@ def _inputs(s: Sample, name: str, p: LearnerParams) -> list[float]:
         x = [s.roll_out / th, s.roll_rate_out / rt, s.step_y / st]
     else:
         x = [s.pitch / th, s.pitch_rate / rt, s.roll_out / th, s.roll_rate_out / rt]
+    if p.capture_input:
+        cx, cy = s.capture_x / p.capture_norm, s.capture_out / p.capture_norm
+        x += [cx] if name == "sagittal" else [cy] if name == "lateral" else [cx, cy]
     if p.use_phase:
         x.append(min(s.phase, 1.5))
     return x
@@ -171,7 +184,7 @@ class WalkLearner:
 
     def _new_model(self, name: str) -> LWPR:
         p = self.params
-        n_in = (4 if name == "timing" else 3) + int(p.use_phase)
+        n_in = len(_inputs(features(0.0, 0.0, 0.0, 0.0, "left", 0.0, (0.0, 0.0, 0.0), p), name, p))
         return LWPR(n_in, 1, init_D=p.init_D, init_alpha=p.init_alpha, w_gen=p.w_gen, max_rfs=p.max_rfs,
                     diag_only=True, update_D=True)
 
@@ -202,7 +215,8 @@ class WalkLearner:
             X = np.array([_inputs(s, name, p) for s in samples])
             W = model.predict_many(X)[:, 0]
             if name == "timing":
-                g = np.array([G.timing_gradient(g_x, g_y, w, gp) for w in W])
+                direction = G.timing_sign(g_x, g_y, sagittal, lateral, gp)
+                g = np.array([G.timing_gradient(g_x, g_y, w, gp, direction) for w in W])
             elif abs(grads[name]) < gp.quiet_band:
                 g = -W
             else:
