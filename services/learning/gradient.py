@@ -147,7 +147,7 @@ def timing_sign(g_sagittal: float, g_lateral: float, sagittal: StepEnd, lateral:
     if not p.timing_direction:
         return 1.0
     g, end = (g_sagittal, sagittal) if abs(g_sagittal) >= abs(g_lateral) else (g_lateral, lateral)
-    return math.copysign(1.0, g * (end.com + end.com_vel / p.omega))
+    return math.copysign(1.0, g * capture_point_at_step_end(end, "com", p))
 
 
 def timing_gradient(g_sagittal: float, g_lateral: float, current: float, p: GradientParams,

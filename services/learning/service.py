@@ -173,7 +173,7 @@ class LearningNode:
         p = self.params
         angles = com_angles(e.com, e.com_vel) if p.theta_source == "com" else (e.pitch, e.pitch_rate, e.roll, e.roll_rate)
         w = p.gradient.omega
-        capture = (e.com[0] + e.com_vel[0] / w, e.com[1] + e.com_vel[1] / w)
+        capture = (e.com[0] + e.com_vel[0] / w, e.com[1] + e.com_vel[1] / w) if p.capture_input else (0.0, 0.0)
         s = features(*angles, e.support, e.time_in_step, tuple(command.step_size), p, capture)
         self.samples.append(s)
         self.sample_ticks.append(e.tick)
