@@ -137,10 +137,11 @@ def run_block(job: tuple) -> list[dict]:
 
 
 def _profile(rows: list[dict]) -> dict:
-    from orchestrator.report import fit_logistic, steps_to_settle, step_profile
+    from orchestrator.report import fit_logistic, mean_error_first_steps, steps_to_settle, step_profile
 
     survived = [r for r in rows if not r["fell"]]
-    prof = step_profile([np.array([[s["error"], s["pitch"]] for s in r["after"]]).reshape(-1, 2) for r in survived])
+    per_push = [np.array([[s["error"], s["pitch"]] for s in r["after"]]).reshape(-1, 2) for r in survived]
+    prof = step_profile(per_push)
     kmax = len(prof.k)
     cmd = np.full((len(survived), kmax, 5), np.nan)
     for i, r in enumerate(survived):
@@ -160,8 +161,7 @@ def _profile(rows: list[dict]) -> dict:
     return {"pushes": len(rows), "falls": sum(r["fell"] for r in rows), "j50": fit.label(),
             "fell": {f'{r["repeat"]}/{r["index"]}': r["fell"] for r in rows},
             "settled_from_step": steps_to_settle(prof),
-            "error_steps_1_3": round(float(np.mean([s["error"] for r in survived for s in r["after"][:3]])), 4)
-            if kmax else None,  # m, mean error over the first 3 steps, as the campaign report
+            "error_steps_1_3": round(mean_error_first_steps(per_push), 4) if kmax else None,  # m, as the report
             "per_step": {"n": prof.n.tolist(), "error_mean": rnd(prof.err_mean), "abs_error": rnd(prof.abs_err_mean),
                          "pitch_deg": rnd(np.degrees(prof.pitch_mean), 2), "footstep_x": rnd(mean_cmd[:, 0]),
                          "time_remaining": rnd(mean_cmd[:, 1], 3), "d_step_x": rnd(mean_cmd[:, 2]),

@@ -255,6 +255,13 @@ def step_profile(per_push: list[np.ndarray]) -> StepProfile:
     return StepProfile(np.arange(1, kmax + 1), n, mean[:, 0], std[:, 0], abs_err, mean[:, 1], std[:, 1])
 
 
+def mean_error_first_steps(per_push: list[np.ndarray], n: int = 3) -> float:
+    """Mean sagittal step-size error (m) over the first ``n`` steps after the push, pooled over the pushes
+    (``per_push`` as for ``step_profile``); NaN without steps."""
+    first = [a[:n, 0] for a in per_push]
+    return float(np.mean(np.concatenate(first))) if first else float("nan")
+
+
 def steps_to_settle(profile: StepProfile, tol: float = SETTLED_ERROR) -> int | None:
     """First step k after which the mean |step-size error| stays below
     ``tol`` (m) for the rest of the window, or None if it never does."""
@@ -542,8 +549,7 @@ def write_report(out_dir: Path) -> dict:
                   "| mode | pushes | mean error steps 1–3 (cm) | steps 1, 2, 3 (cm) | settled from step |",
                   "|---|---:|---:|---|---:|"]
         for m, pr in profiles.items():
-            first = [a[:3, 0] for a in steps[m]]
-            mean3 = float(np.mean(np.concatenate(first))) if first else float("nan")
+            mean3 = mean_error_first_steps(steps[m])
             per_step = ", ".join(_fmt(v * 100) for v in pr.err_mean[:3])
             k = steps_to_settle(pr)
             settled = str(k) if k is not None else f"not within {pr.k.size} steps"
