@@ -54,7 +54,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def _learner_params(c, extra: str):
     from bench.learn_probe import learner_params
 
-    return learner_params({**c.learning.overrides(), **json.loads(extra or "{}")})
+    file, extra = c.learning.overrides(), json.loads(extra or "{}")
+    gradient = {**file.get("gradient", {}), **extra.get("gradient", {})}  # --params adds to the file's gradient
+    return learner_params({**file, **extra, **({"gradient": gradient} if gradient else {})})
 
 
 def run_block(job: tuple) -> list[dict]:

@@ -29,6 +29,12 @@ A campaign is a TOML file (see ``campaigns/quick.toml``)::
     theta_source = "trunk"              # "trunk" | "com" (default: the learner's, "com")
     use_phase = true                    # step phase as a further input (default: the learner's, false)
     init_D = 3.0                        # LWPR initial distance metric: receptive-field width (default: the learner's, 1)
+    capture_input = true                # CoM capture point as a further input (default: the learner's, false)
+    capture_norm = 0.03                 # m, its normalisation (default: the learner's, 0.1)
+
+    [learning.gradient]                 # GradientParams (services/learning/gradient.py; default: theirs)
+    lean_deadband = 0.03                # m, dead zone of the lean term of G
+    timing_direction = true             # signed timing gradient
 
 A fall ends the trial: the plant is reset and the campaign goes on with the
 next push after ``startup``. The impulses and delays are drawn once from
@@ -76,6 +82,16 @@ class PushSchedule(msgspec.Struct, forbid_unknown_fields=True):
     jitter: NonNegative = 0.9
 
 
+class LearningGradient(msgspec.Struct, forbid_unknown_fields=True):
+    """The GradientParams fields a campaign may set (services/learning/gradient.py); None: the default."""
+
+    lean_deadband: Annotated[float, msgspec.Meta(ge=0.0, le=0.15)] | None = None
+    timing_direction: bool | None = None
+
+    def overrides(self) -> dict:
+        return {k: v for k in ("lean_deadband", "timing_direction") if (v := getattr(self, k)) is not None}
+
+
 class Learning(msgspec.Struct, forbid_unknown_fields=True):
     eta: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] | None = None  # None: the learner's default
     dimensions: list[Literal["sagittal", "lateral", "timing"]] = msgspec.field(
@@ -83,11 +99,17 @@ class Learning(msgspec.Struct, forbid_unknown_fields=True):
     theta_source: Literal["trunk", "com"] | None = None  # None: the learner's default
     use_phase: bool | None = None  # None: the learner's default
     init_D: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] | None = None  # None: the learner's default
+    capture_input: bool | None = None  # None: the learner's default
+    capture_norm: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] | None = None  # m; None: the learner's default
+    gradient: LearningGradient = msgspec.field(default_factory=LearningGradient)
 
     def overrides(self) -> dict:
         """The LearnerParams fields this table sets (services/learning/learner.py)."""
         out = {"dimensions": tuple(self.dimensions)}
-        out.update({k: v for k in ("eta", "theta_source", "use_phase", "init_D") if (v := getattr(self, k)) is not None})
+        out.update({k: v for k in ("eta", "theta_source", "use_phase", "init_D", "capture_input", "capture_norm")
+                    if (v := getattr(self, k)) is not None})
+        if gradient := self.gradient.overrides():
+            out["gradient"] = gradient
         return out
 
 

@@ -38,6 +38,7 @@ MAX_UNIQUE_BINS = 12  # at most this many distinct impulses: one bin per value
 EQUAL_WIDTH_BINS = 10
 SURVIVAL_LEVEL = 0.9  # "survived in >= 90 %" column of the summary table
 SETTLED_ERROR = 0.01  # m: a step-size error below 1 cm counts as back on reference
+SETTLED_MIN_SHARE = 0.5  # the steps "settled" looks at: those at least half of the pushes reach
 FIG4_NAME = "fig4_fall_probability.png"
 FIG5_NAME = "fig5_after_push.png"
 FIG6_NAME = "fig6_learning_from_scratch.png"
@@ -262,14 +263,19 @@ def mean_error_first_steps(per_push: list[np.ndarray], n: int = 3) -> float:
     return float(np.mean(np.concatenate(first))) if first else float("nan")
 
 
-def steps_to_settle(profile: StepProfile, tol: float = SETTLED_ERROR) -> int | None:
+def steps_to_settle(profile: StepProfile, tol: float = SETTLED_ERROR, min_share: float = SETTLED_MIN_SHARE) -> int | None:
     """First step k after which the mean |step-size error| stays below
-    ``tol`` (m) for the rest of the window, or None if it never does."""
-    above = np.flatnonzero(~(profile.abs_err_mean < tol))
+    ``tol`` (m) for the rest of the window, or None if it never does. Only the
+    steps that at least ``min_share`` of the pushes reach count: the window ends
+    mid-step for some pushes, and a last step reached by one or two of them
+    (those pushed at one phase) is no mean of the return."""
+    reached = profile.n >= min_share * (profile.n[0] if profile.n.size else 0)
+    k, err = profile.k[reached], profile.abs_err_mean[reached]
+    above = np.flatnonzero(~(err < tol))
     if above.size == 0:
-        return 1 if profile.k.size else None
+        return 1 if k.size else None
     last = int(above[-1])
-    return int(profile.k[last + 1]) if last + 1 < profile.k.size else None
+    return int(k[last + 1]) if last + 1 < k.size else None
 
 
 # ---------------------------------------------------------------- database
@@ -545,7 +551,7 @@ def write_report(out_dir: Path) -> dict:
                   "Steps synchronised at the push (step 1 = first step ending after it), over the valid pushes "
                   "survived. Error = measured sagittal step size − commanded (size_x − commanded_x). "
                   "'Settled from step' = first step from which the mean |error| stays below 1 cm for the "
-                  "rest of the window.", "",
+                  "rest of the window (over the steps at least half of the pushes reach).", "",
                   "| mode | pushes | mean error steps 1–3 (cm) | steps 1, 2, 3 (cm) | settled from step |",
                   "|---|---:|---:|---|---:|"]
         for m, pr in profiles.items():

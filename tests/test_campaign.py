@@ -46,6 +46,7 @@ def write(tmp_path: Path, text: str) -> Path:
     (GOOD.format(count=2).replace("settle = 2.0", "settle = 1.0"), "push.settle"),  # outcome window overlap
     (GOOD.format(count=2).replace("window = 1.5", "window = "), "syntax"),  # not TOML
     (GOOD.format(count=2) + '[learning]\ntheta_source = "imu"\n', "learning.theta_source"),  # unknown source
+    (GOOD.format(count=2) + '[learning.gradient]\nquiet = 0.1\n', "learning.gradient"),  # unknown field
 ])
 def test_malformed_campaign_names_file_key_reason(tmp_path, text, key):
     path = write(tmp_path, text)
@@ -70,10 +71,13 @@ def test_learning_table_reaches_the_learning_service_environment(tmp_path):
     from services.learning.service import params_from_env
 
     text = (GOOD.format(count=2) + '[learning]\neta = 0.2\ndimensions = ["sagittal"]\ntheta_source = "trunk"\n'
-            'use_phase = true\ninit_D = 3.0\n')
+            'use_phase = true\ninit_D = 3.0\ncapture_input = true\ncapture_norm = 0.03\n'
+            '[learning.gradient]\nlean_deadband = 0.03\ntiming_direction = true\n')
     env = learning_env(cf.load(write(tmp_path, text))[0])
     p = params_from_env(env)
     assert (p.eta, p.dimensions, p.theta_source, p.use_phase, p.init_D) == (0.2, ("sagittal",), "trunk", True, 3.0)
+    assert (p.capture_input, p.capture_norm) == (True, 0.03)
+    assert (p.gradient.lean_deadband, p.gradient.timing_direction) == (0.03, True)
     plain = params_from_env(learning_env(cf.load(write(tmp_path, GOOD.format(count=2)))[0]))
     default = type(p)()
     assert ((plain.eta, plain.theta_source, plain.use_phase, plain.init_D)

@@ -33,6 +33,17 @@ def test_step_longer_than_commanded_with_usual_trunk_asks_for_a_shorter_one(sour
     assert g == pytest.approx(-0.04)  # metres: exactly the step-size error
 
 
+def test_lean_dead_zone_leaves_a_slow_short_step_to_the_step_size_term():
+    """After a capture the kinematic gait walks short with the trunk a little back: the full lean term
+    cancels the step error, the dead zone asks for the commanded step; a push still drives G."""
+    dead = G.GradientParams(lean_deadband=0.03)
+    slow = end(com=-0.025, step=0.015, cmd=0.04)  # lean -2.5 cm, step 2.5 cm short
+    assert G.step_gradient(slow, 0.0, "com", P)[0] == pytest.approx(0.0, abs=1e-12)
+    assert G.step_gradient(slow, 0.0, "com", dead)[0] == pytest.approx(0.025)  # m: longer
+    pushed = end(com=0.10, step=0.04, cmd=0.04)
+    assert G.step_gradient(pushed, 0.0, "com", dead)[0] == pytest.approx(0.07)  # the lean beyond the zone
+
+
 def test_gradient_units_and_first_order_value():
     # trunk source, small angles: xi = h theta + (h / omega) theta_dot  [m]
     theta, rate = 0.01, 0.05

@@ -150,6 +150,11 @@ def test_after_push_profile(campaign):
     pr = step_profile([np.array([[0.03, 0.0], [0.015, 0.0], [0.005, 0.0]]), np.array([[0.03, 0.0], [0.0, 0.0]])])
     assert pr.n.tolist() == [2, 2, 1] and np.isnan(pr.err_std[2])
     assert steps_to_settle(pr) == 2
+    # a last step that only 1 of 4 pushes reaches does not decide (the window ended mid-step for the rest)
+    ok = np.array([[0.03, 0.0], [0.005, 0.0]])
+    pr = step_profile([ok, ok, ok, np.array([[0.03, 0.0], [0.005, 0.0], [0.05, 0.0]])])
+    assert pr.n.tolist() == [4, 4, 1] and steps_to_settle(pr) == 2
+    assert steps_to_settle(pr, min_share=0.0) is None
 
 
 def test_empty_database(tmp_path):

@@ -38,6 +38,18 @@ the old foot. Both plug into the same G.
 Lateral: the same in the *outward* frame (+ = toward the side of the swing foot
 that just landed), so one learner serves both feet; S~ = foot separation + S~_y.
 
+Lean dead zone (``lean_deadband``, default 0): G = dz(xi_E - xi_ref) - (S_E - S~)
+with dz(e) = sign(e) max(|e| - lean_deadband, 0). On this robot the stiff legs and
+the CPG carry the CoM at the rate of the steps (``kinematic_step``), so after a
+capture step has braked the body it walks on in short, slow steps with the trunk
+a little behind its usual angle. With the full lean term the two cancel
+(measured on fig5.toml, trunk source: lean -2.5 cm, step -2.5 cm, G ~ 0), and the
+learner sees nothing to correct in those short steps; but it is the step size
+that brings the kinematic gait back up to speed. With a dead zone about twice
+the lean's spread on quiet steps (std 1.1-1.8 cm), a small lean leaves G to the
+step-size term (G ~ +2.5 cm there: longer), while a push (lean 5-10 cm) still
+drives it.
+
 Quiet steps: the update rule W += eta G holds whatever W is where G ~ 0, so a
 correction learned on pushed states and generalised by the broad receptive
 fields to quiet ones would stay there (measured: with the analytic controller
@@ -95,6 +107,7 @@ class GradientParams:
     timing_deadband: float = 0.02  # m
     quiet_band: float = 0.02  # m, steps with |G| below this are "quiet": W relaxes to zero there (G_i = -W(x_i))
     timing_direction: bool = False  # sooner only where sooner lowers |G|, later elsewhere (timing_sign)
+    lean_deadband: float = 0.0  # m, dead zone of the lean term xi_E - xi_ref (see "Lean dead zone")
 
     @property
     def omega(self) -> float:
@@ -125,9 +138,12 @@ def capture_point_at_step_end(s: StepEnd, source: str, p: GradientParams) -> flo
 
 
 def step_gradient(s: StepEnd, xi_ref: float, source: str, p: GradientParams) -> tuple[float, float]:
-    """(G in m, xi_E in m): G = (xi_E - xi_ref) - (S_E - S~), clipped to +-max_step."""
+    """(G in m, xi_E in m): G = dz(xi_E - xi_ref) - (S_E - S~), clipped to +-max_step; dz the lean dead
+    zone (identity at lean_deadband 0)."""
     xi = capture_point_at_step_end(s, source, p)
-    g = (xi - xi_ref) - (s.step - s.commanded)
+    lean = xi - xi_ref
+    lean = math.copysign(max(abs(lean) - p.lean_deadband, 0.0), lean)
+    g = lean - (s.step - s.commanded)
     return min(max(g, -p.max_step), p.max_step), xi
 
 
