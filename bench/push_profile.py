@@ -18,7 +18,9 @@ frame; ``learned``/``analytic``), the learned offsets dS_x (m) and dT (s), and
 the analytic time remaining (s). ``after_push`` is the mean time course every
 0.1 s from the push: CoM velocity x (m/s, world), trunk pitch (deg), analytic
 footstep x (m), dS_x (m), dT (s). ``before`` is the per-step values over the
-steps of the last 1.5 s before each push: the unpushed gait.
+steps of the last 1.5 s before each push: the unpushed gait. ``walking_falls``
+counts the falls before a push's tick (the campaign logs "fell before the
+push" and retries the push in a new trial).
 
 Example (the Fig. 5 campaign, learned mode only, 30 pushes)::
 
@@ -59,8 +61,9 @@ def _learner_params(c, extra: str):
     return learner_params({**file, **extra, **({"gradient": gradient} if gradient else {})})
 
 
-def run_block(job: tuple) -> list[dict]:
-    """One campaign block in process -> one row per push: fell, steps before and after."""
+def run_block(job: tuple) -> tuple[list[dict], int]:
+    """One campaign block in process -> (one row per push: fell, steps before and after; the number of falls
+    while walking before a push, after which the campaign retries the push in a new trial)."""
     from interfaces import LEARNING_MODES
     from interfaces.robot import CONTROL_DT
     from orchestrator import gait_metrics
@@ -105,7 +108,7 @@ def run_block(job: tuple) -> list[dict]:
             out.append((g.com_vel[0], g.trunk_rpy[1], *seen.get(k, (np.nan,) * 4)) if g else (np.nan,) * 6)
         return out
 
-    rows, pending, trials, unpushed_falls = [], list(block.pushes), 0, 0
+    rows, pending, trials, unpushed_falls, walking_falls = [], list(block.pushes), 0, 0, 0
     while pending:
         seed = trial_seed(c, pending[0].repeat, block.part, trials)
         trials += 1
@@ -122,6 +125,7 @@ def run_block(job: tuple) -> list[dict]:
             at_tick = start + t
             if fall_tick is not None and fall_tick < at_tick:  # fell walking: a new trial, the same push
                 unpushed_falls += 1
+                walking_falls += 1
                 if unpushed_falls == MAX_UNPUSHED_FALLS:  # the campaign stores it as invalid
                     pending.remove(push)
                     unpushed_falls = 0
@@ -135,10 +139,10 @@ def run_block(job: tuple) -> list[dict]:
             pending.remove(push)
             if fell:
                 break
-    return rows
+    return rows, walking_falls
 
 
-def _profile(rows: list[dict]) -> dict:
+def _profile(rows: list[dict], walking_falls: int) -> dict:
     from orchestrator.report import fit_logistic, mean_error_first_steps, steps_to_settle, step_profile
 
     survived = [r for r in rows if not r["fell"]]
@@ -161,6 +165,7 @@ def _profile(rows: list[dict]) -> dict:
         pre_cmd = np.nanmean(np.array([s["commanded"] for s in before]).reshape(-1, 5), axis=0)
     fit = fit_logistic([r["impulse"] for r in rows], [r["fell"] for r in rows])
     return {"pushes": len(rows), "falls": sum(r["fell"] for r in rows), "j50": fit.label(),
+            "walking_falls": walking_falls,  # falls before a push's tick (the push is retried in a new trial)
             "fell": {f'{r["repeat"]}/{r["index"]}': r["fell"] for r in rows},
             "settled_from_step": steps_to_settle(prof),
             "error_steps_1_3": round(mean_error_first_steps(per_push), 4) if kmax else None,  # m, as the report
@@ -199,8 +204,9 @@ def run(args: argparse.Namespace) -> dict:
             per_block = pool.map(run_block, jobs)
     else:
         per_block = [run_block(j) for j in jobs]
-    rows = [r for block_rows in per_block for r in block_rows]
+    rows = [r for block_rows, _ in per_block for r in block_rows]
+    walking = {m: sum(n for (_, n), (_, b, _) in zip(per_block, jobs) if b.pushes[0].mode == m) for m in modes}
     fell = {m: {(r["repeat"], r["index"]): r["fell"] for r in rows if r["mode"] == m} for m in modes}
     return {"campaign": str(args.campaign), "params": args.params,
-            "modes": {m: _profile([r for r in rows if r["mode"] == m]) for m in modes},
+            "modes": {m: _profile([r for r in rows if r["mode"] == m], walking[m]) for m in modes},
             "paired": {f"{a} vs {b}": paired_falls(fell[a], fell[b]).__dict__ for a, b in zip(modes, modes[1:])}}
