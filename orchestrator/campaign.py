@@ -82,6 +82,11 @@ class PushSchedule(msgspec.Struct, forbid_unknown_fields=True):
     jitter: NonNegative = 0.9
 
 
+def _set_fields(table: msgspec.Struct, skip: tuple[str, ...] = ()) -> dict:
+    """The fields of a table the file set (None = not set: the learner's default)."""
+    return {k: v for k in table.__struct_fields__ if k not in skip and (v := getattr(table, k)) is not None}
+
+
 class LearningGradient(msgspec.Struct, forbid_unknown_fields=True):
     """The GradientParams fields a campaign may set (services/learning/gradient.py); None: the default."""
 
@@ -89,7 +94,7 @@ class LearningGradient(msgspec.Struct, forbid_unknown_fields=True):
     timing_direction: bool | None = None
 
     def overrides(self) -> dict:
-        return {k: v for k in ("lean_deadband", "timing_direction") if (v := getattr(self, k)) is not None}
+        return _set_fields(self)
 
 
 class Learning(msgspec.Struct, forbid_unknown_fields=True):
@@ -105,9 +110,7 @@ class Learning(msgspec.Struct, forbid_unknown_fields=True):
 
     def overrides(self) -> dict:
         """The LearnerParams fields this table sets (services/learning/learner.py)."""
-        out = {"dimensions": tuple(self.dimensions)}
-        out.update({k: v for k in ("eta", "theta_source", "use_phase", "init_D", "capture_input", "capture_norm")
-                    if (v := getattr(self, k)) is not None})
+        out = {"dimensions": tuple(self.dimensions), **_set_fields(self, skip=("dimensions", "gradient"))}
         if gradient := self.gradient.overrides():
             out["gradient"] = gradient
         return out
