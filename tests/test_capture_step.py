@@ -20,8 +20,9 @@ from services.analytic.capture_step import (
 )
 from services.analytic.lipm import capture_point, propagate
 
-P0 = CaptureStepParams(latency=0.0)
-P = CaptureStepParams()
+# the LIPM law around the foot itself: the CoM rest point at the foot frame's origin
+P0 = CaptureStepParams(latency=0.0, com_offset_x=0.0)
+P = CaptureStepParams(com_offset_x=0.0)
 DT = 0.01
 
 

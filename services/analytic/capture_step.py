@@ -17,8 +17,10 @@ Inputs (``CaptureStepInput``)
 =============  ======  =====================================================
 field          unit    meaning
 =============  ======  =====================================================
-x, v_x         m, m/s  CoM sagittal position/velocity rel. to the support foot
-y, v_y         m, m/s  CoM lateral position/velocity rel. to the support foot
+x, v_x         m, m/s  CoM sagittal position/velocity in the support-foot frame
+y, v_y         m, m/s  CoM lateral position/velocity in the support-foot frame
+                       (both laws measure x, y from the CoM rest point
+                       com_offset_x, +-com_offset_y; the caller does not)
 support        --      ``"left"`` or ``"right"``: the foot currently loaded
 elapsed        s       time since the last support exchange
 step_x         m       commanded sagittal step size S~_x (+ forward)
@@ -63,7 +65,7 @@ law                 --     kinem. "kinematic" (``kinematic_step``, the robot
                                   default) or "lipm" (``capture_step`` alone)
 com_offset_x        m      0.017  CoM rest point ahead of the foot frame
                                   (kinematic law; calibrated: ~no drift in place)
-com_offset_y        m      0.0    lateral one, towards the swing side (plan_for)
+com_offset_y        m      0.0    lateral one, towards the swing side
 exchange_lag        s      0.08   estimator exchange after the CPG's (kinematic)
 sagittal_gain       --     0.5    footstep gain on the momentum step deviation
 push_gain           --     1.3    ... beyond push_threshold (capture steps)
@@ -318,9 +320,9 @@ def capture_step(inp: CaptureStepInput, params: CaptureStepParams = CaptureStepP
     xi_out = float(capture_point(nominal.x, nominal.v_x, p.C))
     xi_start = float(capture_point(nominal.x - nominal.footstep_x, nominal.v_x, p.C))
 
-    # 1. latency: from the measurement instant to now
-    x, v = propagate(inp.x, inp.v_x, p.latency, p.C)
-    eta, u = propagate(sign * inp.y, sign * inp.v_y, p.latency, p.C)
+    # 1. latency: from the measurement instant to now, measured from the CoM rest point
+    x, v = propagate(inp.x - p.com_offset_x, inp.v_x, p.latency, p.C)
+    eta, u = propagate(sign * inp.y - p.com_offset_y, sign * inp.v_y, p.latency, p.C)
     elapsed = inp.elapsed + p.latency
 
     # 2.-3. lateral ZMP towards nominal timing, then lateral timing

@@ -16,11 +16,9 @@ from services.runtime.params import params_from_env
 def plan_for(est: StateEstimate, command: WalkCommand, params: CaptureStepParams) -> FootstepPlan:
     """One tick of the controller, message in, message out."""
     sx, sy, syaw = command.step_size
-    side = -1.0 if est.support == "left" else 1.0  # sign of the swing side
-    p = plan_step(CaptureStepInput(x=est.com[0] - params.com_offset_x, v_x=est.com_vel[0],
-                                      y=est.com[1] - side * params.com_offset_y, v_y=est.com_vel[1],
-                                      support=est.support, elapsed=est.time_in_step,
-                                      step_x=sx, step_y=sy, step_yaw=syaw), params)
+    p = plan_step(CaptureStepInput(x=est.com[0], v_x=est.com_vel[0], y=est.com[1], v_y=est.com_vel[1],
+                                   support=est.support, elapsed=est.time_in_step,
+                                   step_x=sx, step_y=sy, step_yaw=syaw), params)
     return FootstepPlan(tick=est.tick, t=est.t, support=est.support,
                         footstep=[p.footstep_x, p.footstep_y, p.footstep_yaw],
                         time_remaining=max(0.0, p.time_remaining), zmp_offset=[p.zmp_x, p.zmp_y],
