@@ -18,7 +18,7 @@ from services.analytic.capture_step import (
     capture_step,
     nominal_limit_cycle,
 )
-from services.analytic.lipm import capture_point, propagate
+from model.lipm import capture_point, propagate
 
 # the LIPM law around the foot itself: the CoM rest point at the foot frame's origin
 P0 = CaptureStepParams(latency=0.0, com_offset_x=0.0)

@@ -4,7 +4,7 @@ import dartpy as dart
 import numpy as np
 import pytest
 
-from plant.models import joint_limits, load_urdf_text
+from model.robot import joint_limits, load_urdf_text
 from plant.sim.biped_sim import standing_pose
 from services.motion.cpg import CPG, CPGParams
 from services.motion.leg_ik import ankle_from_leg, joints_from_leg, leg_from_ankle, leg_from_joints

@@ -1,4 +1,4 @@
-"""Pendulum-cart model (plant/fmu/pendulum_cart.py) and its FMU (plant/fmu/src, build, check).
+"""Pendulum-cart model (model/pendulum_cart.py) and its FMU (plant/fmu/src, build, check).
 
 The FMU is built once from source into a temporary directory; every FMU test
 uses that build. Needs gcc (the FMU is native C).
@@ -16,7 +16,7 @@ import pytest
 
 from plant.fmu import build as fmu_build
 from plant.fmu import check as fmu_check
-from plant.fmu.pendulum_cart import (
+from model.pendulum_cart import (
     PendulumCartParams,
     capture_point,
     cart_force,
@@ -25,9 +25,9 @@ from plant.fmu.pendulum_cart import (
     linear_solution,
     linearize,
     omega,
-    simulate,
     step_correction,
 )
+from plant.fmu.reference import simulate
 
 P = PendulumCartParams()
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available")
@@ -306,7 +306,7 @@ def test_cli_build_and_check(tmp_path, monkeypatch, capsys):
     import argparse
     import json
 
-    from plant.fmu import cli
+    from orchestrator.commands import fmu as cli
 
     parser = argparse.ArgumentParser()
     cli.configure(parser)

@@ -1,4 +1,4 @@
-"""``biped fmu cosim``: PendulumCart.fmu in lockstep with the DART biped (plant/fmu/cosim.py).
+"""``biped fmu cosim``: PendulumCart.fmu in lockstep with the DART biped (orchestrator/cosim.py).
 
 One short co-simulation (6 s of walking in place, a push at 4 s) through the CLI,
 with the FMU built from source into a temporary directory. Needs gcc.
@@ -15,8 +15,8 @@ import shutil
 
 import pytest
 
-from plant.fmu import cli
-from plant.fmu.cosim import DIVERGED_RAD, CosimConfig
+from orchestrator.commands import fmu as cli
+from orchestrator.cosim import DIVERGED_RAD, CosimConfig
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available")
 

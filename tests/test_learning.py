@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from plant.fmu import pendulum_cart
+from model import pendulum_cart
+from plant.fmu.reference import simulate
 from services.learning import gradient as G
 from services.learning.learner import LearnerParams, WalkLearner, features, query
 from services.learning.store import ModelStore, ModelStoreError
@@ -48,7 +49,7 @@ def test_gradient_units_and_first_order_value():
     # trunk source, small angles: xi = h theta + (h / omega) theta_dot  [m]
     theta, rate = 0.01, 0.05
     g, _ = G.step_gradient(end(theta=theta, rate=rate), 0.0, "trunk", P)
-    assert g == pytest.approx(P.h * theta + P.h / P.omega * rate, rel=1e-3)
+    assert g == pytest.approx(P.h * theta + P.h / np.sqrt(P.C) * rate, rel=1e-3)
 
 
 def test_gradient_is_clipped_on_the_falling_step():
@@ -61,8 +62,8 @@ def test_capture_point_of_g_predicts_the_fmu_model_divergence():
     capture point falls forward, one with negative capture point falls backward."""
     for theta, rate in [(0.05, 0.0), (0.0, 0.2), (0.05, -0.1)]:
         xi = pendulum_cart.capture_point(theta, rate, pendulum_cart.PendulumCartParams(l=P.h))
-        traj = pendulum_cart.simulate(pendulum_cart.PendulumCartParams(l=P.h), np.linspace(0, 0.6, 61),
-                                      lambda t: 0.0, (0.0, 0.0, theta, rate))
+        traj = simulate(pendulum_cart.PendulumCartParams(l=P.h), np.linspace(0, 0.6, 61),
+                        lambda t: 0.0, (0.0, 0.0, theta, rate))
         assert np.sign(traj.theta[-1]) == np.sign(xi)
 
 

@@ -1,9 +1,9 @@
-"""Tests of services.analytic.lipm against the LIPM mathematics x'' = C (x - z)."""
+"""Tests of model.lipm against the LIPM mathematics x'' = C (x - z)."""
 
 import numpy as np
 import pytest
 
-from services.analytic import lipm
+from model import lipm
 
 C = 21.8
 W = np.sqrt(C)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from interfaces.robot import JOINT_NAMES
-from plant.models import joint_limits, load_urdf_text
+from model.robot import joint_limits, load_urdf_text
 from plant.sim.biped_sim import BipedSim, Fall, SimConfig, standing_pose
 from services.motion.cpg import CPG
 

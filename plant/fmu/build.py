@@ -15,7 +15,7 @@ not committed here) and packs the archive::
 
 Single sources of truth: value references, the GUID and the C defaults come from
 ``src/pendulum_cart.h`` (parsed here); the parameter start values come from
-:class:`plant.fmu.pendulum_cart.PendulumCartParams`. The build refuses to run if
+:class:`model.pendulum_cart.PendulumCartParams`. The build refuses to run if
 the header's defaults differ from the dataclass, so the FMU, the C code and the
 Python model cannot drift apart silently. The FMU needs no Python at run time.
 
@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from plant.fmu.pendulum_cart import PendulumCartParams
+from model.pendulum_cart import PendulumCartParams
 
 MODEL_IDENTIFIER = "PendulumCart"
 SRC_DIR = Path(__file__).resolve().parent / "src"
@@ -336,8 +336,9 @@ def build_fmu(out: str | os.PathLike = DEFAULT_OUT, cc: str | None = None) -> Pa
 
 def inputs_of_build() -> list[Path]:
     """Files whose change makes a built FMU stale."""
-    here = Path(__file__).resolve().parent
-    return [*(SRC_DIR / n for n in SOURCE_FILES), here / "build.py", here / "pendulum_cart.py"]
+    from model import pendulum_cart
+
+    return [*(SRC_DIR / n for n in SOURCE_FILES), Path(__file__).resolve(), Path(pendulum_cart.__file__).resolve()]
 
 
 def is_up_to_date(out: str | os.PathLike) -> bool:

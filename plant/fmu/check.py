@@ -9,10 +9,10 @@
    as Model Exchange (fmpy ``simulate_fmu`` with CVode, relative tolerance 1e-12,
    the input held on the 1 ms grid, see :func:`run_me`) and compares theta at
    every 1 ms sample with scipy ``solve_ivp`` (DOP853, rtol 1e-12) of
-   :mod:`plant.fmu.pendulum_cart` driven by the same input; limits 1e-6 rad (CS)
+   :mod:`model.pendulum_cart` driven by the same input; limits 1e-6 rad (CS)
    and 1e-5 rad (ME);
 3. reads the C defaults of every parameter from a fresh instance and compares
-   them with :class:`~plant.fmu.pendulum_cart.PendulumCartParams`;
+   them with :class:`~model.pendulum_cart.PendulumCartParams`;
 4. builds ``tests/c_host/host.c`` with gcc (against the FMU's own sources/ header),
    runs it on the extracted FMU (dlopen, Co-Simulation, no Python involved) and
    compares its final state with the Python model;
@@ -44,7 +44,8 @@ from pathlib import Path
 import numpy as np
 
 from plant.fmu import build as fmu_build
-from plant.fmu.pendulum_cart import PendulumCartParams, simulate
+from model.pendulum_cart import PendulumCartParams
+from plant.fmu.reference import simulate
 
 CS_TOL = 1e-6  # rad
 ME_TOL = 1e-5  # rad

@@ -1,4 +1,4 @@
-"""DART simulation of the kid-size biped (plant/models/biped.urdf) with servo models.
+"""DART simulation of the kid-size biped (model/biped.urdf) with servo models.
 
 One ``step(joint_targets)`` is one control tick: the targets enter a latency
 queue, then ``control_dt / physics_dt`` physics steps run, each computing the
@@ -104,11 +104,10 @@ import dartpy as dart
 import numpy as np
 
 from interfaces.robot import CONTROL_DT, JOINT_NAMES, N_JOINTS
-from plant.models import load_urdf_text
+from model.robot import load_urdf_text, sole_geometry
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
-SEGMENT = 0.2  # thigh = shank length (m)
-SOLE_CORNERS = np.array([[sx * 0.105, 0.02 + sy * 0.065, -0.04] for sx in (-1, 1) for sy in (-1, 1)])  # left foot frame
+SOLE_CORNERS = sole_geometry()[1]  # left foot frame, m
 N_ROOT = 6  # FreeJoint dofs
 
 

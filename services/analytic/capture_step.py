@@ -50,7 +50,7 @@ Parameters (``CaptureStepParams``; defaults: kid-size robot, CoM height
 field               unit   dflt   meaning
 ==================  =====  =====  =============================================
 C                   1/s^2  21.8   LIPM constant (g / 0.45 m)
-foot_separation     m      0.11   lateral foot distance when stepping in place
+foot_separation     m      0.11   lateral foot distance when stepping in place (URDF)
 nominal_step_time   s      0.45   step time of the in-place limit cycle (2.2/s)
 latency             s      0.03   age of the input state (sensing, filtering)
 max_step_x          m      0.15   |footstep_x| and |step_x| limit
@@ -150,7 +150,8 @@ from typing import Literal
 
 import numpy as np
 
-from services.analytic.lipm import (
+from model import lipm
+from model.lipm import (
     capture_point,
     capture_point_zmp,
     constant_zmp,
@@ -159,6 +160,7 @@ from services.analytic.lipm import (
     time_to_capture_point,
     time_to_position,
 )
+from model.robot import FOOT_SEPARATION
 
 Side = Literal["left", "right"]
 
@@ -168,7 +170,7 @@ class CaptureStepParams:
     """Controller parameters; see the module docstring table for units."""
 
     C: float = 21.8
-    foot_separation: float = 0.11
+    foot_separation: float = FOOT_SEPARATION
     nominal_step_time: float = 0.45
     latency: float = 0.03
     max_step_x: float = 0.15
@@ -192,7 +194,7 @@ class CaptureStepParams:
     @property
     def omega(self) -> float:
         """omega = sqrt(C), 1/s."""
-        return float(np.sqrt(self.C))
+        return lipm.omega(self.C)
 
     @property
     def lateral_apex(self) -> float:

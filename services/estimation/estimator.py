@@ -112,15 +112,13 @@ inside the simulation loop on a loaded 2-core machine.
 from __future__ import annotations
 
 import math
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from functools import lru_cache
 
 import dartpy as dart
 import numpy as np
 
 from interfaces.robot import N_JOINTS
-from plant.models import load_urdf_text
+from model.robot import load_urdf_text, sole_geometry
 
 SIDES = ("left", "right")
 N_ROOT = 6  # floating-base dofs of the loaded skeleton
@@ -177,23 +175,6 @@ class Estimate:
     step: StepEnd | None = None
 
 
-@lru_cache(maxsize=1)
-def foot_geometry() -> tuple[np.ndarray, np.ndarray]:
-    """Left foot's sole centre (3,) and its 4 sole corners (4, 3) in the foot frame (m), from the URDF collision box.
-
-    The right foot is the mirror image (y negated).
-    """
-    link = next(l for l in ET.fromstring(load_urdf_text()).iter("link") if l.get("name") == FOOT_LINKS[0])
-    box = link.find("collision")
-    origin = np.array([float(v) for v in box.find("origin").get("xyz").split()])
-    size = np.array([float(v) for v in box.find("geometry/box").get("size").split()])
-    centre = origin - [0.0, 0.0, 0.5 * size[2]]
-    corners = np.array([centre + [sx * 0.5 * size[0], sy * 0.5 * size[1], 0.0] for sx in (-1, 1) for sy in (-1, 1)])
-    for a in (centre, corners):
-        a.setflags(write=False)
-    return centre, corners
-
-
 def _quat_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrix of a (w, x, y, z) quaternion (normalized here)."""
     w, x, y, z = q / math.sqrt(float(q @ q))
@@ -245,7 +226,7 @@ class Estimator:
         self._skel = dart.utils.DartLoader().parseSkeletonString(load_urdf_text(), dart.common.Uri(""))
         self._feet = tuple(self._skel.getBodyNode(n) for n in FOOT_LINKS)
         self._q = np.zeros(self._skel.getNumDofs())
-        centre, corners = foot_geometry()
+        centre, corners = sole_geometry()
         mirror = np.array([1.0, -1.0, 1.0])
         self._sole = (centre, centre * mirror)
         self._corners = (corners, corners * mirror)

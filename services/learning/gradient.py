@@ -4,7 +4,7 @@ Own derivation for the 3-D biped, after the idea of Missura & Behnke ("Online
 Learning of Bipedal Walking Stabilization"): the trunk state at the end of a step
 and the measured step size say whether the step was too short or too long.
 
-Derivation (per horizontal axis; the pendulum-cart model of plant.fmu.pendulum_cart)
+Derivation (per horizontal axis; the pendulum-cart model of model.pendulum_cart)
 -----------------------------------------------------------------------------------
 At the support exchange the body is a pendulum of height h about the old support
 foot. A pendulum at angle theta with rate theta_dot has its CoM at x = h tan(theta)
@@ -85,7 +85,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from plant.fmu import pendulum_cart
+from model import lipm, pendulum_cart
+from model.robot import FOOT_SEPARATION
 
 
 #: steps that set a reference directly (their plain mean) before the running mean takes over
@@ -99,7 +100,7 @@ class GradientParams:
     theta_clip: float = 0.25  # rad
     max_step: float = 0.15  # m, |G| limit (about the largest step correction a push needs)
     max_dt: float = 0.12  # s, |G_T| limit
-    foot_separation: float = 0.11  # m, nominal lateral step in place
+    foot_separation: float = FOOT_SEPARATION  # m, nominal lateral step in place (URDF)
     ref_rate: float = 0.05  # 1/step, running-mean rate of xi_ref
     ref_gate: float = 0.02  # m, steps with |xi_E - xi_ref| above this are "pushed": no reference update;
     # steps with |S_E - S~| above it do not walk the command (start-up ramp, capture steps): none either
@@ -110,8 +111,9 @@ class GradientParams:
     lean_deadband: float = 0.0  # m, dead zone of the lean term xi_E - xi_ref (see "Lean dead zone")
 
     @property
-    def omega(self) -> float:
-        return math.sqrt(self.g / self.h)
+    def C(self) -> float:
+        """LIPM constant g / h, 1/s^2."""
+        return self.g / self.h
 
 
 @dataclass(frozen=True)
@@ -133,7 +135,7 @@ def capture_point_at_step_end(s: StepEnd, source: str, p: GradientParams) -> flo
         cart = pendulum_cart.PendulumCartParams(l=p.h, g=p.g)
         return pendulum_cart.capture_point(theta, s.theta_rate, cart)
     if source == "com":
-        return s.com + s.com_vel / p.omega
+        return float(lipm.capture_point(s.com, s.com_vel, p.C))
     raise ValueError(f"theta source must be 'trunk' or 'com', not {source!r}")
 
 

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from interfaces import LEARNING_MODES, FallEvent, LearnedOffsets, StateEstimate, StepEvent, WalkCommand, keys
+from model import lipm
 from services.learning import gradient as G
 from interfaces.robot import CONTROL_DT
 from services.learning.learner import (LearnerParams, Sample, WalkLearner, com_angles, features, learner_params,
@@ -172,8 +173,8 @@ class LearningNode:
             self.recent.clear()
         p = self.params
         angles = com_angles(e.com, e.com_vel) if p.theta_source == "com" else (e.pitch, e.pitch_rate, e.roll, e.roll_rate)
-        w = p.gradient.omega
-        capture = (e.com[0] + e.com_vel[0] / w, e.com[1] + e.com_vel[1] / w) if p.capture_input else (0.0, 0.0)
+        capture = (float(lipm.capture_point(e.com[0], e.com_vel[0], p.gradient.C)),
+                   float(lipm.capture_point(e.com[1], e.com_vel[1], p.gradient.C))) if p.capture_input else (0.0, 0.0)
         s = features(*angles, e.support, e.time_in_step, tuple(command.step_size), p, capture)
         self.samples.append(s)
         self.sample_ticks.append(e.tick)

@@ -120,8 +120,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant.models import joint_limits
-from services.motion.leg_ik import SEGMENT, joints_from_leg, leg_from_ankle
+from model.robot import FOOT_SEPARATION, SEGMENT, joint_limits
+from services.motion.leg_ik import joints_from_leg, leg_from_ankle
 
 
 @dataclass(frozen=True)
@@ -132,7 +132,7 @@ class CPGParams:
     freq_min: float = 1.2
     freq_max: float = 4.0
     extension: float = 0.04
-    hip_width: float = 0.11
+    hip_width: float = FOOT_SEPARATION
     sway: float = 0.02
     sway_lead: float = 0.3
     lift: float = 0.085

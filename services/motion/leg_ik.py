@@ -40,7 +40,8 @@ from __future__ import annotations
 
 import numpy as np
 
-SEGMENT = 0.2  # thigh = shank length L (m), from plant/models/biped.urdf
+from model.robot import SEGMENT
+
 
 # Abstract-leg vector layout (one leg): eta, rho, theta, psi, foot_roll, foot_pitch.
 N_ABSTRACT = 6

@@ -1,6 +1,6 @@
 /*
  * Pendulum-cart reference model: physics (see pendulum_cart.h and the module
- * docstring of plant/fmu/pendulum_cart.py, which is the specification).
+ * docstring of model/pendulum_cart.py, which is the specification).
  */
 #include <math.h>
 

@@ -1,7 +1,7 @@
 /*
  * Pendulum-cart reference model, C implementation (the physics only, no FMI).
  *
- * The same equations, parameter names and defaults as plant/fmu/pendulum_cart.py
+ * The same equations, parameter names and defaults as model/pendulum_cart.py
  * (the Python module docstring is the specification):
  *
  *   state s = [x (m), v (m/s), theta (rad, + = leaning forward), theta_dot (rad/s)]

@@ -12,7 +12,7 @@ Subcommands::
                     [--out-dir DIR]
                                      build if needed, run the FMU (Co-Simulation) in lockstep
                                      with the DART biped walking in place (open-loop CPG),
-                                     compare theta with the trunk pitch (plant/fmu/cosim.py)
+                                     compare theta with the trunk pitch (orchestrator/cosim.py)
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def _configure_cosim(sub) -> None:
     from orchestrator.trial import PushSpec
-    from plant.fmu.cosim import DEFAULT_OUT_DIR, INPUTS, CosimConfig
+    from orchestrator.cosim import DEFAULT_OUT_DIR, INPUTS, CosimConfig
 
     d = CosimConfig()
     p = sub.add_parser("cosim", help="co-simulate the FMU with the DART biped, compare theta with the trunk pitch")
@@ -74,7 +74,7 @@ def main(args: argparse.Namespace) -> int:
             _print_summary(report)
         return 0 if report["ok"] else 1
     if args.fmu_command == "cosim":
-        from plant.fmu.cosim import CosimConfig, run
+        from orchestrator.cosim import CosimConfig, run
 
         cfg = CosimConfig(duration=args.duration, push=args.push, seed=args.seed, input=args.input, l=args.l,
                           d=args.d, start=args.start, pitch_offset=args.pitch_offset)

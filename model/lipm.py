@@ -43,6 +43,8 @@ lives in ``capture_step.py``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Tolerance for accepting a root at (numerically) t = 0 in the inverse functions.
@@ -75,6 +77,11 @@ def orbital_energy(x, v, C, z=0.0):
     E = 0: it comes to rest over the ZMP or leaves from rest (capture).
     """
     return 0.5 * (np.square(v) - C * np.square(np.asarray(x, dtype=float) - z))
+
+
+def omega(C: float) -> float:
+    """omega = sqrt(C) (1/s): the LIPM's time constant, C = g / h (1/s^2)."""
+    return math.sqrt(C)
 
 
 def capture_point(x, v, C):

@@ -96,7 +96,7 @@ from interfaces import Push, WalkCommand
 from interfaces.robot import CONTROL_DT
 from orchestrator.trial import PushSpec
 from plant.fmu import build as fmu_build
-from plant.fmu.pendulum_cart import PendulumCartParams
+from model.pendulum_cart import PendulumCartParams
 from plant.sim.biped_sim import SimConfig
 from plant.sim.service import SimPlant
 from services.motion.cpg import CPGParams
