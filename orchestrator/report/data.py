@@ -1,0 +1,72 @@
+"""Read a campaign folder's ``results.sqlite`` (schema in :mod:`orchestrator.results`) into plain rows and
+arrays; the only module of the report that speaks SQL."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """The campaign row; every field "unknown" if the database has none."""
+
+    name: str
+    file: str
+    file_hash: str  # sha256 of the campaign TOML
+    code_version: str
+
+
+@dataclass(frozen=True)
+class ModePushes:
+    """One mode's valid pushes in the order stored, and its number of invalid pushes."""
+
+    keys: list[tuple[int, int]]  # (repeat, push_index): the same push in every mode
+    impulse: np.ndarray  # N·s
+    fell: np.ndarray  # bool
+    recovery_steps: list[int | None]  # steps within the outcome window
+    step_sizes: list[list[list[float]]]  # measured [x, y] of those steps (m)
+    steps: list[np.ndarray]  # per survived push with step rows: (steps, 2) array of
+    # [size_x - commanded_x (m), theta_pitch_e (rad)], ordered by time after the push
+    invalid: int  # pushes with valid != 1
+
+    def fell_by_key(self) -> dict[tuple[int, int], bool]:
+        """(repeat, push_index) -> fell."""
+        return dict(zip(self.keys, self.fell.tolist()))
+
+
+def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
+    """The campaign row and, per mode with at least one push row, its pushes."""
+    if not path.exists():
+        raise FileNotFoundError(path)
+    db = sqlite3.connect(path)
+    try:
+        row = db.execute("SELECT name, file, file_hash, code_version FROM campaign WHERE id = 1").fetchone()
+        invalid = dict(db.execute("SELECT mode, COUNT(*) FROM pushes WHERE valid != 1 OR valid IS NULL GROUP BY mode"))
+        valid = db.execute("SELECT mode, repeat, push_index, impulse, fell, recovery_steps, step_sizes FROM pushes "
+                           "WHERE valid = 1 ORDER BY id").fetchall()
+        step_rows = db.execute(
+            "SELECT p.mode, s.push_id, s.size_x, s.commanded_x, s.theta_pitch_e FROM steps s "
+            "JOIN pushes p ON p.id = s.push_id WHERE p.valid = 1 AND p.fell = 0 "
+            "ORDER BY s.push_id, s.t_after_push, s.step_index").fetchall()
+    finally:
+        db.close()
+    pushes: dict[str, list[tuple]] = {m: [] for m in invalid}
+    for mode, *push in valid:
+        pushes.setdefault(mode, []).append(push)
+    steps: dict[str, dict[int, list[tuple[float, float]]]] = {}
+    for mode, push_id, sx, cx, pitch in step_rows:
+        steps.setdefault(mode, {}).setdefault(push_id, []).append((sx - cx, pitch))
+    campaign = Campaign(*(row or ("unknown",) * 4))
+    return campaign, {m: ModePushes(
+        keys=[(repeat, index) for repeat, index, *_ in rows],
+        impulse=np.array([r[2] for r in rows], dtype=float),
+        fell=np.array([bool(r[3]) for r in rows], dtype=bool),
+        recovery_steps=[r[4] for r in rows],
+        step_sizes=[json.loads(r[5]) if r[5] else [] for r in rows],
+        steps=[np.array(v, dtype=float) for v in steps.get(m, {}).values()],
+        invalid=int(invalid.get(m, 0))) for m, rows in pushes.items()}

@@ -1,0 +1,98 @@
+"""The text of ``report.md``: campaign provenance, push counts and one section per figure."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from orchestrator.report.data import Campaign
+from orchestrator.report.figures import FIG4_NAME, FIG5_NAME, FIG6_NAME
+from orchestrator.report.stats import PairedFalls, StepProfile
+
+REPORT_NAME = "report.md"
+
+
+def _fmt(v: float | None, spec: str = ".2f") -> str:
+    return "–" if v is None or not np.isfinite(v) else format(v, spec)
+
+
+def _header(campaign: Campaign, db_name: str, summary: dict[str, dict]) -> list[str]:
+    return [f"# Push campaign report: {campaign.name}", "",
+            f"- campaign file: `{campaign.file}`",
+            f"- file hash (sha256): `{campaign.file_hash}`",
+            f"- code version: `{campaign.code_version}`",
+            f"- database: `{db_name}` (only pushes with valid = 1 count)", "",
+            "## Pushes", "",
+            "| mode | valid | invalid |", "|---|---:|---:|",
+            *[f"| {m} | {s['pushes']} | {s['invalid']} |" for m, s in summary.items()], ""]
+
+
+def _fall_probability(summary: dict[str, dict]) -> list[str]:
+    lines = ["## Probability to fall (Fig. 4)", "",
+             "| mode | pushes | falls | fall rate | J50 [95 % CI] | largest bin survived ≥ 90 % | "
+             "mean recovery steps | mean \\|step size\\| (m) |",
+             "|---|---:|---:|---:|---|---|---:|---:|"]
+    for m, s in summary.items():
+        if not s["pushes"]:
+            continue
+        surv = "none" if s["survived_90"] is None else "[{:.2f}, {:.2f}] N·s".format(*s["survived_90"])
+        lines.append(f"| {m} | {s['pushes']} | {s['falls']} | {_fmt(s['fall_rate'], '.1%')} | {s['j50_label']} | "
+                     f"{surv} | {_fmt(s['recovery_steps_mean'])} | {_fmt(s['step_size_mean'], '.3f')} |")
+    return lines + [
+        "",
+        "Fall rates per impulse bin with Wilson 95 % intervals; logistic fit p(J) = 1/(1+exp(-(a+bJ))) by "
+        "Firth-penalised maximum likelihood, J50 = -a/b with a delta-method 95 % interval. "
+        "Recovery steps and |step size| (Euclidean, of the steps within the outcome window) are over the "
+        "pushes survived.", "",
+        f"![Probability to fall vs push impulse]({FIG4_NAME})", ""]
+
+
+def _paired(paired: dict[tuple[str, str], PairedFalls]) -> list[str]:
+    return ["## Paired comparison", "",
+            "The modes get the same pushes (impulse, time); per pair of modes, the pushes valid in both "
+            "where only one of them fell, and the exact two-sided McNemar test of equal fall rates.", "",
+            "| modes (A vs B) | paired pushes | only A fell | only B fell | p |", "|---|---:|---:|---:|---:|",
+            *[f"| {a} vs {b} | {pf.pairs} | {pf.only_first} | {pf.only_second} | {pf.p_value:.3g} |"
+              for (a, b), pf in paired.items()], ""]
+
+
+def _after_push(profiles: dict[str, StepProfile], summary: dict[str, dict]) -> list[str]:
+    lines = ["## After the push (Fig. 5)", "",
+             "Steps synchronised at the push (step 1 = first step ending after it), over the valid pushes "
+             "survived. Error = measured sagittal step size − commanded (size_x − commanded_x). "
+             "'Settled from step' = first step from which the mean |error| stays below 1 cm for the "
+             "rest of the window (over the steps at least half of the pushes reach).", "",
+             "| mode | pushes | mean error steps 1–3 (cm) | steps 1, 2, 3 (cm) | settled from step |",
+             "|---|---:|---:|---|---:|"]
+    for m, pr in profiles.items():
+        per_step = ", ".join(_fmt(v * 100) for v in pr.err_mean[:3])
+        k = summary[m]["steps_to_1cm"]
+        settled = str(k) if k is not None else f"not within {pr.k.size} steps"
+        lines.append(f"| {m} | {pr.n[0]} | {_fmt(summary[m]['error_first3_mean'] * 100)} | {per_step} | {settled} |")
+    return lines + ["", f"![Step-size error and trunk pitch after the push]({FIG5_NAME})", ""]
+
+
+def _learning(curves: dict[str, dict]) -> list[str]:
+    lines = ["## Learning from scratch (Fig. 6)", "",
+             "Each run (repeat) learns from zero; falls per push number over the runs.", "",
+             "| mode | runs | falls before the first survived push (per run) | median | "
+             "fall rate after it |", "|---|---:|---|---:|---:|"]
+    for m, c in curves.items():
+        per_run = ", ".join("never" if b is None else str(b) for b in c["falls_before_first_survival"])
+        lines.append(f"| {m} | {len(c['falls_before_first_survival'])} | {per_run} | "
+                     f"{_fmt(c['median_falls_before_first_survival'], '.1f')} | "
+                     f"{_fmt(c['later_fall_rate'], '.1%')} ({c['later_pushes']} pushes) |")
+    return lines + ["", f"![Falls per push while learning from scratch]({FIG6_NAME})", ""]
+
+
+def document(campaign: Campaign, db_name: str, summary: dict[str, dict], paired: dict[tuple[str, str], PairedFalls],
+             profiles: dict[str, StepProfile], learning: dict[str, dict]) -> str:
+    """report.md. ``summary``: per mode in report order, as returned by ``write_report``; ``paired``,
+    ``profiles`` and ``learning`` (learning curves): the sections after Fig. 4, each left out if empty."""
+    lines = _header(campaign, db_name, summary) + _fall_probability(summary)
+    if paired:
+        lines += _paired(paired)
+    if profiles:
+        lines += _after_push(profiles, summary)
+    if learning:
+        lines += _learning(learning)
+    return "\n".join(lines)
