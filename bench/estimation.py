@@ -26,10 +26,15 @@ support_agreement_single    same, over the single-support ticks only
 steps, cpg_steps            support exchanges detected / counted by the CPG (same window)
 update_us_median, _p99      cost of ``Estimator.update``, wall clock (us; includes preemption
                             on a loaded machine); ``update_cpu_us_*``: thread CPU time
+fixed_updates               ``--updates`` N: a separate loop of N updates on one fixed input
+                            (standing pose, upright IMU), after ``FIXED_WARMUP`` untimed ones
+fixed_update_us_median,     its cost per update, wall clock (us), median and p99;
+_p99, fixed_update_cpu_us_* ``fixed_update_cpu_us_*``: thread CPU time (None with --updates 0)
 ==========================  ============================================================
 
     biped bench estimation --json
     biped bench estimation --duration 30 --seed 1 --pushes "1.0@10,1.0@20"
+    biped bench estimation --json --duration 10 --updates 10000
 """
 
 from __future__ import annotations
@@ -40,8 +45,9 @@ import time
 
 import numpy as np
 
-from plant.sim.biped_sim import BipedSim, SimConfig
-from services.estimation.estimator import Estimator, EstimatorParams, foot_geometry
+from plant.sim.biped_sim import BipedSim, SimConfig, standing_pose
+from model.robot import sole_geometry
+from services.estimation.estimator import Estimator, EstimatorParams
 from services.motion.cpg import CPG, CPGParams
 
 
@@ -53,6 +59,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--settle", type=float, default=None, help="metrics start, s (default stand + ramp)")
     parser.add_argument("--attitude", choices=("quaternion", "accelerometer"), default="quaternion",
                         help="EstimatorParams.attitude_source")
+    parser.add_argument("--updates", type=int, default=2000,
+                        help="updates timed on a fixed input (fixed_update_*; 0 = skip)")
 
 
 def parse_pushes(text: str) -> list[tuple[float, float]]:
@@ -62,7 +70,7 @@ def parse_pushes(text: str) -> list[tuple[float, float]]:
 
 def truth_in_support_frame(gt, side: str) -> tuple[np.ndarray, np.ndarray]:
     """Ground-truth CoM position and velocity in the support frame of foot ``side`` (flat-foot assumption)."""
-    centre, _ = foot_geometry()
+    centre, _ = sole_geometry()
     foot = gt.left_foot if side == "left" else gt.right_foot
     c, s = math.cos(foot[3]), math.sin(foot[3])
     Rt = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # world -> heading
@@ -160,6 +168,31 @@ def trial(duration: float, seed: int, pushes: list[tuple[float, float]], push_du
     }
 
 
+FIXED_WARMUP = 20  #: untimed updates before the fixed-input loop
+
+
+def fixed_update_cost(n: int, params: EstimatorParams = EstimatorParams()) -> dict:
+    """Cost of ``n`` ``Estimator.update`` calls on one fixed input (standing pose, upright IMU, dt 0.01 s)."""
+    est, q, dt = Estimator(params), standing_pose(), 0.01
+    quat, gyro, acc = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.array([0.0, 0.0, 9.81])
+    for _ in range(FIXED_WARMUP):
+        est.update(q, quat, gyro, acc, dt)
+    costs = np.empty((n, 2))
+    for i in range(n):
+        t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
+        est.update(q, quat, gyro, acc, dt)
+        costs[i] = time.perf_counter_ns() - t0, time.thread_time_ns() - c0
+    costs /= 1e3
+
+    def stat(col: int, q: float) -> float | None:
+        return round(float(np.percentile(costs[:, col], q)), 1) if n else None
+
+    return {"fixed_updates": n,
+            "fixed_update_us_median": stat(0, 50), "fixed_update_us_p99": stat(0, 99),
+            "fixed_update_cpu_us_median": stat(1, 50), "fixed_update_cpu_us_p99": stat(1, 99)}
+
+
 def run(args: argparse.Namespace) -> dict:
-    return trial(args.duration, args.seed, parse_pushes(args.pushes), args.push_duration, args.settle,
-                 EstimatorParams(attitude_source=args.attitude))
+    params = EstimatorParams(attitude_source=args.attitude)
+    result = trial(args.duration, args.seed, parse_pushes(args.pushes), args.push_duration, args.settle, params)
+    return {**result, **fixed_update_cost(args.updates, params)}

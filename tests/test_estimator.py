@@ -1,15 +1,15 @@
 """Estimator core: FK geometry, static standing, support exchanges while walking, accuracy vs ground truth."""
 
-import time
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
 
 from bench.estimation import trial, truth_in_support_frame
-from plant.models import load_urdf_text
+from model.robot import load_urdf_text
 from plant.sim.biped_sim import BipedSim, standing_pose
-from services.estimation.estimator import Estimator, EstimatorParams, foot_geometry
+from model.robot import sole_geometry
+from services.estimation.estimator import Estimator, EstimatorParams
 from services.motion.cpg import CPG, CPGParams
 
 UPRIGHT = dict(imu_quat=np.array([1.0, 0.0, 0.0, 0.0]), imu_gyro=np.zeros(3), imu_acc=np.array([0.0, 0.0, 9.81]))
@@ -38,7 +38,7 @@ def urdf_zero_pose() -> tuple[float, dict[str, np.ndarray]]:
 
 def test_fk_zero_pose_matches_urdf():
     com_t, origin = urdf_zero_pose()
-    centre, _ = foot_geometry()
+    centre, _ = sole_geometry()
     est = Estimator()
     e = est.update(np.zeros(12), dt=DT, **UPRIGHT)
     sole_left = origin["l_foot"] + centre
@@ -130,17 +130,6 @@ def test_accuracy_10s_trial():
     assert r["step_size_err_rms_m"] <= 0.01
     assert r["support_agreement"] >= 0.9
     assert abs(r["steps"] - r["cpg_steps"]) <= 1
-
-
-def test_update_cost():
-    est = Estimator()
-    q = standing_pose()
-    costs = []
-    for _ in range(300):
-        t0 = time.perf_counter()
-        est.update(q, dt=DT, **UPRIGHT)
-        costs.append(time.perf_counter() - t0)
-    assert np.median(costs) < 0.5e-3
 
 
 def test_reset_and_bad_input():

@@ -1,8 +1,11 @@
-"""Wire format: round trips, msgpack compatibility both ways, fuzzed bytes -> DecodeError only."""
+"""Wire format: round trips (fixed and generated messages), msgpack compatibility both ways, bad fields named.
+
+What a service does with malformed payloads on the bus is tested end to end in
+test_runtime_integration.py (test_service_drops_and_counts_malformed_payloads)."""
 
 from __future__ import annotations
 
-import random
+import re
 
 import msgpack
 import msgspec
@@ -90,26 +93,127 @@ def test_bad_input_raises_decode_error(payload, msg_type):
         I.decode(payload, msg_type)
 
 
+# --- generated messages ---------------------------------------------------------
+# Valid values of every message type, derived from the msgspec schema (types, lengths,
+# ranges, patterns, literals), so a constraint added to a message is generated for too.
+
+MI = msgspec.inspect
+INT64 = (-(2**63), 2**63 - 1)
+
+
+def _unwrap(t):
+    return t.type if isinstance(t, MI.Metadata) else t
+
+
+def valid_values(t) -> st.SearchStrategy:
+    t = _unwrap(t)
+    if isinstance(t, MI.BoolType):
+        return st.booleans()
+    if isinstance(t, MI.IntType):
+        lo = t.ge if t.ge is not None else (t.gt + 1 if t.gt is not None else INT64[0])
+        hi = t.le if t.le is not None else (t.lt - 1 if t.lt is not None else INT64[1])
+        return st.integers(lo, hi)
+    if isinstance(t, MI.FloatType):
+        return st.floats(min_value=t.gt if t.gt is not None else t.ge,
+                         max_value=t.lt if t.lt is not None else t.le,
+                         exclude_min=t.gt is not None, exclude_max=t.lt is not None, allow_nan=False)
+    if isinstance(t, MI.StrType):
+        return st.from_regex(t.pattern, fullmatch=True) if t.pattern else st.text(max_size=40)
+    if isinstance(t, MI.LiteralType):
+        return st.sampled_from(t.values)
+    if isinstance(t, MI.ListType):
+        return st.lists(valid_values(t.item_type), min_size=t.min_length or 0,
+                        max_size=t.max_length if t.max_length is not None else 5)
+    if isinstance(t, MI.DictType):
+        return st.dictionaries(valid_values(t.key_type), valid_values(t.value_type), max_size=4)
+    raise NotImplementedError(f"no strategy for {t!r}: extend valid_values")
+
+
+def fields_of(msg_type) -> dict[str, MI.Field]:
+    return {f.name: f for f in MI.type_info(msg_type).fields}
+
+
+def messages(msg_type) -> st.SearchStrategy:
+    """Valid instances of ``msg_type``; optional fields are sometimes left at their defaults."""
+    fields = [f for f in fields_of(msg_type).values() if f.name != "schema"]
+    return st.fixed_dictionaries({f.name: valid_values(f.type) for f in fields if f.required},
+                                 optional={f.name: valid_values(f.type) for f in fields if not f.required}
+                                 ).map(lambda kw: msg_type(**kw))
+
+
+any_message = st.sampled_from(I.ALL_MESSAGES).flatmap(messages)
+
+
 @settings(max_examples=300, deadline=None)
-@given(st.binary(max_size=400), st.sampled_from(I.ALL_MESSAGES))
-def test_fuzzed_bytes_only_raise_decode_error(data, msg_type):
-    try:
-        I.decode(data, msg_type)
-    except I.DecodeError:
-        pass
+@given(any_message)
+def test_generated_messages_round_trip(msg):
+    """decode(encode(m)) == m, and a map packed field by field by msgpack decodes to m too."""
+    assert I.decode(I.encode(msg), type(msg)) == msg
+    assert I.decode(msgpack.packb(msgspec.to_builtins(msg)), type(msg)) == msg
 
 
-def test_mutated_valid_messages_only_raise_decode_error():
-    rng = random.Random(0)
-    for _ in range(3000):
-        msg = rng.choice(EXAMPLES)
-        data = bytearray(I.encode(msg))
-        for _ in range(rng.randint(1, 4)):
-            data[rng.randrange(len(data))] = rng.randrange(256)
-        try:
-            I.decode(bytes(data), type(msg))
-        except I.DecodeError:
-            pass
+def invalid_values(t) -> st.SearchStrategy:
+    """Values that no field of type ``t`` accepts: a wrong type (including what a lax decoder would
+    coerce, such as "3" or 3.0 for an int, 1 for a bool), or a violated length, range or pattern."""
+    t = _unwrap(t)
+    if isinstance(t, MI.BoolType):
+        bad = [st.sampled_from(["true", "false", 1, 0, [1, 2], {"x": 1}])]
+    elif isinstance(t, MI.IntType):
+        bad = [st.sampled_from(["not-a-value", "3", 3.0, True]), st.floats(0.1, 0.9)]
+        if t.ge is not None:
+            bad.append(st.integers(INT64[0], t.ge - 1))
+    elif isinstance(t, MI.FloatType):
+        bad = [st.sampled_from(["not-a-value", "1.5", True, [1.0]])]
+        finite = {"allow_nan": False, "allow_infinity": False}
+        if t.ge is not None:
+            bad.append(st.floats(max_value=t.ge, exclude_max=True, **finite))
+        if t.gt is not None:
+            bad.append(st.floats(max_value=t.gt, **finite))
+        if t.le is not None:
+            bad.append(st.floats(min_value=t.le, exclude_min=True, **finite))
+    elif isinstance(t, (MI.StrType, MI.LiteralType)):
+        bad = [st.sampled_from([-1, 0, 1.5, None, [b"x"]])]
+        if isinstance(t, MI.LiteralType) or t.pattern is not None:
+            allowed = t.values if isinstance(t, MI.LiteralType) else ()
+            bad.append(st.sampled_from(["sideways", "", "LEFT", "left "]).filter(lambda v: v not in allowed))
+    elif isinstance(t, MI.ListType):
+        n = t.max_length if t.max_length is not None else 1
+        bad = [st.sampled_from(["[0.0]", {"x": 1}, 0.0]), st.just([0.0] * (n + 1))]
+        if t.min_length:
+            bad.append(st.just([0.0] * (t.min_length - 1)))
+        bad.append(st.builds(lambda v: [v] * max(n, 1), invalid_values(t.item_type)))
+    elif isinstance(t, MI.DictType):
+        bad = [st.sampled_from([[1, 2], "{}", {"k": "not-an-int"}, {"k": 1.5}])]
+    else:
+        raise NotImplementedError(f"no invalid values for {t!r}: extend invalid_values")
+    return st.one_of(bad)
+
+
+@st.composite
+def message_with_bad_field(draw):
+    msg = draw(any_message)
+    fields = fields_of(type(msg))
+    name = draw(st.sampled_from(sorted(fields)))
+    as_dict = msgspec.to_builtins(msg)
+    if name == "schema":
+        as_dict[name] = draw(st.integers(0, 1000).filter(lambda v: v != I.SCHEMA_VERSION))
+    elif fields[name].required and draw(st.booleans()):
+        del as_dict[name]
+    else:
+        as_dict[name] = draw(invalid_values(fields[name].type))
+    return type(msg), name, msgpack.packb(as_dict)
+
+
+@settings(max_examples=300, deadline=None)
+@given(message_with_bad_field())
+def test_bad_field_is_rejected_naming_the_field(case):
+    """A valid message with one field missing or invalid: DecodeError, and the message says which field."""
+    msg_type, name, payload = case
+    with pytest.raises(I.DecodeError) as err:
+        I.decode(payload, msg_type)
+    text = str(err.value)
+    assert text.startswith(f"{msg_type.__name__}: ")
+    assert re.search(rf"(\$\.{name}[`\[]|field `{name}`|{name} version)", text), text
 
 
 def test_key_catalog():

@@ -8,9 +8,12 @@ import signal
 import threading
 import time
 
+import msgpack
+import msgspec
 import pytest
+import zenoh
 
-from interfaces import SensorFrame, WalkCommand, encode
+from interfaces import DecodeError, SensorFrame, StateEstimate, WalkCommand, decode, encode, keys
 from orchestrator.stack import BusClient
 from services.runtime import Service
 
@@ -87,6 +90,142 @@ def test_lockstep_survives_1100_malformed_messages(bus):
     finally:
         plant.close()
         admin.close()
+
+
+MSGPACK_MAP_HEADERS = frozenset(range(0x80, 0x90)) | {0xDE, 0xDF}
+MISSING = object()
+
+
+def random_frame(rng: random.Random, tick: int) -> SensorFrame:
+    """A valid SensorFrame with arbitrary (finite) values, so a received frame identifies what was sent."""
+    def v(n: int) -> list[float]:
+        return [rng.uniform(-1e3, 1e3) for _ in range(n)]
+
+    return SensorFrame(tick=tick, t=tick * 0.01, episode=rng.randrange(1000), joint_pos=v(12), joint_vel=v(12),
+                       imu_quat=v(4), imu_gyro=v(3), imu_acc=v(3))
+
+
+def malformed_payloads(rng: random.Random, n: int) -> list[bytes]:
+    """``n`` payloads that are not a SensorFrame, each malformed by construction (kinds in turn)."""
+    def garbage() -> bytes:  # anything but a MessagePack map at the top level
+        first = rng.choice([b for b in range(256) if b not in MSGPACK_MAP_HEADERS])
+        return bytes([first, *(rng.randrange(256) for _ in range(rng.randint(0, 300)))])
+
+    def truncated() -> bytes:  # a strict prefix of a valid frame (the map announces more entries)
+        data = encode(random_frame(rng, 0))
+        return data[:rng.randrange(len(data))]
+
+    def trailing() -> bytes:  # a valid frame followed by more bytes
+        return encode(random_frame(rng, 0)) + bytes(rng.randrange(256) for _ in range(rng.randint(1, 8)))
+
+    def bad_field() -> bytes:  # well-formed MessagePack, one field invalid or missing
+        d = msgspec.to_builtins(random_frame(rng, 0))
+        name, value = rng.choice([("tick", -1), ("tick", "3"), ("tick", 1.5), ("episode", -2), ("t", "now"),
+                                  ("joint_pos", [0.0] * 11), ("joint_vel", [0.0] * 13), ("imu_quat", "wxyz"),
+                                  ("imu_gyro", [0.0, None, 0.0]), ("imu_acc", [True, False, True]),
+                                  ("schema", 99), ("imu_acc", MISSING)])
+        if value is MISSING:
+            del d[name]
+        else:
+            d[name] = value
+        return msgpack.packb(d)
+
+    def renamed_key() -> bytes:  # a required field's name corrupted: the field is missing
+        data = bytearray(encode(random_frame(rng, 0)))
+        name = rng.choice([k for k in SensorFrame.__struct_fields__ if k != "schema"]).encode()
+        i = data.index(bytes([0xA0 | len(name)]) + name) + 1
+        data[i] = ord("X")  # no field name starts with 'X'
+        return bytes(data)
+
+    def other_type() -> bytes:  # a valid message of another type on this key
+        return rng.choice([encode(WalkCommand(tick=1, t=0.01, mode="analytic")),
+                           encode(StateEstimate(tick=1, t=0.01, pitch=0, roll=0, pitch_rate=0, roll_rate=0,
+                                                support="left", com=[0, 0, 0.4], com_vel=[0, 0, 0],
+                                                swing_foot=[0, 0.1, 0], time_in_step=0, step_index=0))])
+
+    kinds = [garbage, truncated, trailing, bad_field, renamed_key, other_type, lambda: b""]
+    return [kinds[i % len(kinds)]() for i in range(n)]
+
+
+def test_service_drops_and_counts_malformed_payloads(bus):
+    """A real service on the router: garbage interleaved with valid frames on its subscribed key.
+
+    The handler sees exactly the valid frames, typed, equal and in order; the service's health
+    counts every malformed payload as a decode error on that key; the service stays alive and
+    keeps handling valid frames."""
+    config = bus[0]
+    key, n_bad, n_valid = keys.sensors(config.robot), 700, 70
+    rng = random.Random(7)
+    bad = malformed_payloads(rng, n_bad)
+    for payload in bad:  # precondition: each one is malformed (by construction; checked against the codec)
+        with pytest.raises(DecodeError):
+            decode(payload, SensorFrame)
+    valid = [random_frame(rng, k) for k in range(1, n_valid + 1)]
+    sequence = [(None, p) for p in bad] + [(m, encode(m)) for m in valid[:-1]]
+    rng.shuffle(sequence)
+    assert sum(m is not None for m, _ in sequence[:n_bad // 2]) > n_valid // 4  # valid frames amid the garbage
+    sequence.append((valid[-1], encode(valid[-1])))  # the last one: once handled, everything before was decoded
+
+    received: list = []
+    cond = threading.Condition()
+
+    def handler(msg) -> None:
+        with cond:
+            received.append(msg)
+            cond.notify_all()
+
+    def wait_received(n: int, timeout: float = 10.0) -> None:
+        with cond:
+            assert cond.wait_for(lambda: len(received) >= n, timeout), f"{len(received)} of {n} frames handled"
+
+    def health_after(calls: int, timeout: float = 10.0):
+        """Health once the dispatcher has finished ``calls`` handler calls (counted just after each returns)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            health = admin.health(config.robot, "estimation")
+            if health is not None and health.handler_calls >= calls or time.monotonic() > deadline:
+                return health
+            time.sleep(0.02)
+
+    svc = Service("estimation", config=config)
+    svc.on(key, SensorFrame, handler)
+    thread = threading.Thread(target=svc.run, kwargs={"install_signals": False}, daemon=True)
+    thread.start()
+    admin = BusClient(config)
+    try:
+        assert not admin.wait_alive(config.robot, ["estimation"], timeout=30)
+        pub = admin.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        first = random_frame(rng, 0)
+        pub.put(encode(first))  # the route is up before the garbage
+        wait_received(1)
+
+        for _, payload in sequence:
+            pub.put(payload)
+        wait_received(1 + n_valid)
+
+        # (a) exactly the valid frames reached the handler: typed, equal, in order, nothing malformed
+        assert all(type(m) is SensorFrame for m in received)
+        assert received == [first, *[m for m, _ in sequence if m is not None]]
+        # (b) the health queryable counts every malformed payload, and nothing else, as a decode error
+        health = health_after(1 + n_valid)
+        assert health is not None
+        assert health.decode_errors == {key: n_bad}
+        assert health.msgs_in == {key: 1 + n_bad + n_valid}
+        assert health.handler_calls == 1 + n_valid and health.handler_errors == 0
+        assert health.tick == valid[-1].tick
+        # (c) still alive and still handling valid frames after the garbage
+        assert thread.is_alive() and "estimation" in admin.alive(config.robot)
+        after = random_frame(rng, n_valid + 1)
+        pub.put(encode(after))
+        wait_received(2 + n_valid)
+        assert received[-1] == after
+        health = health_after(2 + n_valid)
+        assert health.decode_errors == {key: n_bad} and health.handler_calls == 2 + n_valid
+    finally:
+        svc.stop()
+        thread.join(timeout=5)
+        admin.close()
+    assert not thread.is_alive()
 
 
 def test_sigkilled_service_reported_gone_within_1s(bus):
