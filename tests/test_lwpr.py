@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from services.learning.lwpr import LWPR, LWPRFileError
+from services.learning.lwpr.table import FIELD_NAMES, layout
 
 
 def _sine_model(n: int = 3000, seed: int = 0) -> tuple[LWPR, np.random.Generator]:
@@ -115,17 +116,34 @@ def test_multi_output_and_copy():
     assert not np.array_equal(twin.predict_many(X), pred)
 
 
+def _assert_same_fields(fast: LWPR, ref: LWPR) -> None:
+    """Every stored quantity of every field agrees: each of the file format's field state by
+    name, then the whole table but its scratch rows (so that no row is left out)."""
+    a, b = fast.subs[0], ref.subs[0]
+    assert (a.n, a.n_pruned, a.n_open) == (b.n, b.n_pruned, b.n_open)
+    for name in FIELD_NAMES:
+        np.testing.assert_allclose(a.field(name, a.n), b.field(name, b.n), rtol=1e-7, atol=1e-9, err_msg=name)
+    rows, n_rows = layout(a.n_in)
+    state = np.ones(n_rows, dtype=bool)
+    for name in ("dx", "u", "w"):  # activation terms of the last update, computed differently
+        state[slice(*rows[name])] = False
+    np.testing.assert_allclose(a.T[state, : a.n], b.T[state, : b.n], rtol=1e-7, atol=1e-9)
+
+
 @pytest.mark.parametrize("n_in", [2, 5])
 def test_fast_update_matches_reference_update(n_in):
-    """The diagonal fast path (default parameters) and the general update agree."""
+    """The diagonal fast path (default parameters) and the general update agree, field by field."""
     rng = np.random.default_rng(4)
     fast = LWPR(n_in, init_D=3.0, init_alpha=100.0, w_gen=0.2)
     ref = LWPR(n_in, init_D=3.0, init_alpha=100.0, w_gen=0.2)
     ref.subs[0].fast = False
     X = rng.uniform(-1, 1, (1500, n_in))
     Y = np.sin(2 * X[:, 0]) + X[:, 1] ** 2 + rng.normal(0, 0.02, len(X))
-    for x, y in zip(X, Y):
+    for i, (x, y) in enumerate(zip(X, Y)):
         np.testing.assert_allclose(fast.update(x, [y]), ref.update(x, [y]), rtol=1e-7, atol=1e-9)
+        if i % 100 == 0:
+            _assert_same_fields(fast, ref)
+    _assert_same_fields(fast, ref)
     assert fast.n_rfs == ref.n_rfs
     Xt = rng.uniform(-1, 1, (200, n_in))
     np.testing.assert_allclose(fast.predict_many(Xt), ref.predict_many(Xt), rtol=1e-7, atol=1e-9)
