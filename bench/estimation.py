@@ -45,7 +45,8 @@ import time
 
 import numpy as np
 
-from plant.sim.biped_sim import BipedSim, SimConfig, standing_pose
+from plant.sim.biped_sim import BipedSim, standing_pose
+from plant.sim.config import SimConfig
 from model.robot import sole_geometry
 from services.estimation.estimator import Estimator, EstimatorParams
 from services.motion.cpg import CPG, CPGParams

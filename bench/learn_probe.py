@@ -10,8 +10,8 @@ and the largest learned offsets queried. ``--mode learned`` learns alongside the
 analytic controller (the Fig. 4 / Fig. 5 mode); ``--mode open_loop`` or
 ``analytic`` runs the same pushes without any learning (the baselines).
 ``--quiet S`` then walks S seconds without pushes with the trained model
-(learning on; ``--frozen``: off) and reports whether it fell. BIPED_CPG /
-BIPED_CAPTURE_STEP override parameters as for the services.
+(learning on; ``--frozen``: off) and reports whether it fell. ``--params`` overrides
+parameters as for every stack (the learning rate: ``--params '{"learner": {"eta": 0.8}}'``).
 
 Example::
 
@@ -21,7 +21,6 @@ Example::
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing as mp
 import statistics
 
@@ -33,17 +32,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--spread", type=float, default=0.9, help="push time range after 6 s, s")
     parser.add_argument("--mode", default="learned_only", choices=("learned_only", "learned", "open_loop", "analytic"))
-    parser.add_argument("--params", default="{}", help="JSON object of LearnerParams overrides")
     parser.add_argument("--quiet", type=float, default=0.0, help="then walk this long unpushed, s")
     parser.add_argument("--frozen", action="store_true", help="no learning during the quiet walk")
     parser.add_argument("--jobs", type=int, default=1, help="processes (seeds in parallel)")
+    from orchestrator.params import add_params_argument
 
-
-def learner_params(overrides: str | dict):
-    """LearnerParams from a JSON object (text or parsed) of field overrides (services/learning/learner.py)."""
-    from services.learning.learner import learner_params as from_overrides
-
-    return from_overrides(json.loads(overrides or "{}") if isinstance(overrides, str) else overrides)
+    add_params_argument(parser)
 
 
 def one_seed(job: tuple) -> dict:
@@ -53,7 +47,7 @@ def one_seed(job: tuple) -> dict:
     from orchestrator.trial import PushSpec
 
     seed, a = job
-    stack = InProcessStack.from_env(a["mode"], learning=True, learner_params=learner_params(a["params"]))
+    stack = InProcessStack(mode=a["mode"], params=a["params"], learning=True)
     peak = [0.0, 0.0, 0.0]
     node_tick = stack.learning_node.tick
 
@@ -89,7 +83,11 @@ def one_seed(job: tuple) -> dict:
 
 
 def run(args: argparse.Namespace) -> dict:
-    a = {k: getattr(args, k) for k in ("impulse", "pushes", "spread", "mode", "params", "quiet", "frozen")}
+    from orchestrator.campaign_runner import code_version
+    from orchestrator.params import params_from_args, to_builtins
+
+    a = {k: getattr(args, k) for k in ("impulse", "pushes", "spread", "mode", "quiet", "frozen")}
+    a["params"] = params_from_args(args)
     jobs = [(s, a) for s in range(args.first_seed, args.first_seed + args.seeds)]
     if args.jobs > 1:
         with mp.get_context("spawn").Pool(args.jobs) as pool:
@@ -99,7 +97,8 @@ def run(args: argparse.Namespace) -> dict:
     firsts = [r["falls_before_first_survival"] for r in per_seed]
     later = [f for r in per_seed for f in r["falls"][r["falls_before_first_survival"] + 1:]]
     all_falls = [f for r in per_seed for f in r["falls"]]
-    result = {"impulse": args.impulse, "mode": args.mode, "params": args.params,
+    result = {"impulse": args.impulse, "mode": args.mode, "code_version": code_version(),
+              "params": to_builtins(a["params"]),
               "median_falls_before_first_survival": statistics.median(firsts),
               "falls_before_first_survival": firsts,
               "later_fall_rate": round(sum(later) / len(later), 3) if later else None,

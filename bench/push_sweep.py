@@ -7,8 +7,7 @@ at the trunk CoM) at a random time in [``--push-from``, ``--push-from`` + 1) s
 (random gait phase; the time comes from a generator seeded with (--seed, i), so
 the same i gets the same push time at every J); the push is survived if the robot
 has not fallen ``--duration-after`` s later. Episodes run in a pool of at most
-``--workers`` (<= 2) processes. BIPED_CPG / BIPED_CAPTURE_STEP override parameters as
-for the services.
+``--workers`` (<= 2) processes. ``--params`` overrides parameters as for every stack.
 
 Result::
 
@@ -35,6 +34,8 @@ from multiprocessing import Pool
 import numpy as np
 
 from orchestrator import gait_metrics
+from orchestrator.campaign_runner import code_version
+from orchestrator.params import StackParams, add_params_argument, params_from_args, to_builtins
 from orchestrator.trial import PushSpec
 
 
@@ -46,9 +47,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="first episode seed / push-time seed")
     parser.add_argument("--duration-after", type=float, default=3.0, help="s to survive after the push")
     parser.add_argument("--push-from", type=float, default=6.0, help="push time window start, s (1 s wide)")
-    parser.add_argument("--ramp-time", type=float, default=None, help="CPGParams.ramp_time override, s")
     parser.add_argument("--step-x", type=float, default=0.0, help="commanded sagittal step size, m")
     parser.add_argument("--workers", type=int, default=2, help="processes (at most 2)")
+    add_params_argument(parser)
 
 
 def push_time(seed: int, i: int, start: float) -> float:
@@ -58,10 +59,10 @@ def push_time(seed: int, i: int, start: float) -> float:
 
 def episode(job: tuple) -> dict:
     """One pushed episode -> {"impulse", "survived", "fall_after", "steps_after"}."""
-    mode, step_x, ramp_time, impulse, seed, at, after = job
+    mode, step_x, params, impulse, seed, at, after = job
     from orchestrator.inproc import bench_stack
 
-    stack = bench_stack(mode, step_x, ramp_time)
+    stack = bench_stack(mode, step_x, params)
     rec = stack.episode(seed, at + after, pushes=[PushSpec(impulse, at)])
     tr = rec.truth
     t = np.array([g.t for g in tr]) - tr[0].t
@@ -76,9 +77,9 @@ def episode(job: tuple) -> dict:
 
 
 def sweep(mode: str, impulses: list[float], pushes: int, seed: int = 0, after: float = 3.0,
-          push_from: float = 6.0, ramp_time: float | None = None, step_x: float = 0.0,
+          push_from: float = 6.0, params: StackParams = StackParams(), step_x: float = 0.0,
           workers: int = 2) -> dict:
-    jobs = [(mode, step_x, ramp_time, j, seed + i, push_time(seed, i, push_from), after)
+    jobs = [(mode, step_x, params, j, seed + i, push_time(seed, i, push_from), after)
             for j in impulses for i in range(pushes)]
     t0 = time.monotonic()
     with Pool(max(1, min(workers, 2))) as pool:
@@ -101,9 +102,10 @@ def sweep(mode: str, impulses: list[float], pushes: int, seed: int = 0, after: f
     return {"mode": mode, "per_impulse": per, "largest_survived_90": largest,
             "smallest_falls_90": smallest_falls, "recovery_steps": rec_steps, "fall_times": fall_times,
             "survival_by_step_time": by_time,
-            "pushes_per_impulse": pushes, "seed": seed, "ramp_time": ramp_time, "step_x": step_x,
+            "pushes_per_impulse": pushes, "seed": seed, "step_x": step_x,
             "push_window_s": [push_from, push_from + 1.0], "duration_after_s": after,
-            "wall_time_s": round(time.monotonic() - t0, 1)}
+            "wall_time_s": round(time.monotonic() - t0, 1), "code_version": code_version(),
+            "params": to_builtins(params)}
 
 
 STEP_TIME_BINS = (0.0, 0.1, 0.2, 0.3)  # s, lower edges; the last bin is open
@@ -122,7 +124,7 @@ def step_time_bins(results: list[dict]) -> dict[str, list[int]]:
 def run(args: argparse.Namespace) -> dict:
     impulses = [float(v) for v in str(args.impulses).split(",") if v.strip()]
     return sweep(args.mode, impulses, args.pushes_per_impulse, args.seed, args.duration_after,
-                 args.push_from, args.ramp_time, args.step_x, args.workers)
+                 args.push_from, params_from_args(args), args.step_x, args.workers)
 
 
 if __name__ == "__main__":

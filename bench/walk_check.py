@@ -9,11 +9,12 @@
   steady-state step-size error = mean measured sagittal step (ground truth, the
   steps after start-up + 2 s) minus the command.
 
-``--ramp-time`` overrides CPGParams.ramp_time (the start-up robustness check:
-1.0); BIPED_CPG / BIPED_CAPTURE_STEP override parameters as for the services. Episodes run in a pool of at most 2 processes.
+``--params`` overrides parameters as for every stack (e.g. the start-up robustness
+check: ``--params '{"cpg": {"ramp_time": 1.0}}'``). Episodes run in a pool of at most 2
+processes. In place it also reports the drift of the feet (m per minute, survived seeds).
 
     biped bench walk_check --json
-    biped bench walk_check --modes analytic,open_loop --ramp-time 1.0 --step-sizes "" --json
+    biped bench walk_check --modes analytic,open_loop --params '{"cpg": {"ramp_time": 1.0}}' --step-sizes "" --json
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from multiprocessing import Pool
 import numpy as np
 
 from orchestrator import gait_metrics
+from orchestrator.campaign_runner import code_version
+from orchestrator.params import StackParams, add_params_argument, params_from_args, to_builtins
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modes", default="analytic", help="comma-separated modes (default %(default)s)")
@@ -33,37 +36,39 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--step-sizes", default="0.03,0.06", help="forward step sizes, m ('' = none)")
     parser.add_argument("--forward-seeds", type=int, default=3)
     parser.add_argument("--forward-duration", type=float, default=20.0)
-    parser.add_argument("--ramp-time", type=float, default=None, help="CPGParams.ramp_time override, s")
     parser.add_argument("--workers", type=int, default=2, help="processes (at most 2)")
+    add_params_argument(parser)
 
 
 def episode(job: tuple) -> dict:
-    mode, step_x, ramp_time, seed, duration = job
+    mode, step_x, params, seed, duration = job
     from orchestrator.inproc import bench_stack
 
-    stack = bench_stack(mode, step_x, ramp_time)
+    stack = bench_stack(mode, step_x, params)
     rec = stack.episode(seed, duration)
     tr = rec.truth
     t = np.array([g.t for g in tr]) - tr[0].t
     steps = gait_metrics.find_steps(np.array([g.sole_heights for g in tr]),
                                     np.array([g.left_foot for g in tr]), np.array([g.right_foot for g in tr]))
-    steady = stack.cpg.stand_time + stack.cpg.ramp_time + 2.0
+    steady = params.cpg.stand_time + params.cpg.ramp_time + 2.0
     lengths = np.array([s[0] for k, s in zip(steps.index, steps.length) if t[k] > steady])
+    lf, rf = np.array([g.left_foot for g in tr]), np.array([g.right_foot for g in tr])
     return {"mode": mode, "step_x": step_x, "seed": seed, "survived": rec.fall is None,
+            "drift_m_per_min": round(gait_metrics.drift(lf, rf) / max(t[-1], 1e-9) * 60.0, 4),
             "fall_time": None if rec.fall is None else round(float(rec.fall.t - tr[0].t), 2),
             "mean_step": round(float(lengths.mean()), 4) if len(lengths) else None,
             "steps": int(len(lengths))}
 
 
 def check(modes: list[str], seeds: int = 10, duration: float = 60.0, step_sizes: list[float] = (0.03, 0.06),
-          forward_seeds: int = 3, forward_duration: float = 20.0, ramp_time: float | None = None,
+          forward_seeds: int = 3, forward_duration: float = 20.0, params: StackParams = StackParams(),
           workers: int = 2) -> dict:
-    jobs = [(m, 0.0, ramp_time, s, duration) for m in modes for s in range(seeds)]
-    jobs += [(m, sx, ramp_time, s, forward_duration) for m in modes for sx in step_sizes for s in range(forward_seeds)]
+    jobs = [(m, 0.0, params, s, duration) for m in modes for s in range(seeds)]
+    jobs += [(m, sx, params, s, forward_duration) for m in modes for sx in step_sizes for s in range(forward_seeds)]
     t0 = time.monotonic()
     with Pool(max(1, min(workers, 2))) as pool:
         results = pool.map(episode, jobs, chunksize=1)
-    out: dict = {"ramp_time": ramp_time, "duration_s": duration, "forward_duration_s": forward_duration}
+    out: dict = {"duration_s": duration, "forward_duration_s": forward_duration}
     for m in modes:
         inplace = [r for r in results[: len(modes) * seeds] if r["mode"] == m]
         res = {"in_place_survived": sum(r["survived"] for r in inplace), "in_place_seeds": len(inplace),
@@ -71,6 +76,7 @@ def check(modes: list[str], seeds: int = 10, duration: float = 60.0, step_sizes:
                "in_place_mean_step": round(float(np.mean([r["mean_step"] for r in inplace
                                                           if r["mean_step"] is not None])), 4)
                if any(r["mean_step"] is not None for r in inplace) else None,
+               "in_place_drift_m_per_min": [r["drift_m_per_min"] for r in inplace if r["survived"]],
                "forward": {}}
         for sx in step_sizes:
             fw = [r for r in results[len(modes) * seeds:] if r["mode"] == m and r["step_x"] == sx]
@@ -81,6 +87,7 @@ def check(modes: list[str], seeds: int = 10, duration: float = 60.0, step_sizes:
                                   "per_seed": [r["mean_step"] for r in fw]}
         out[m] = res
     out["wall_time_s"] = round(time.monotonic() - t0, 1)
+    out.update(code_version=code_version(), params=to_builtins(params))
     return out
 
 
@@ -88,7 +95,7 @@ def run(args: argparse.Namespace) -> dict:
     modes = [m.strip() for m in str(args.modes).split(",") if m.strip()]
     sizes = [float(v) for v in str(args.step_sizes).split(",") if v.strip()]
     return check(modes, args.seeds, args.duration, sizes, args.forward_seeds, args.forward_duration,
-                 args.ramp_time, args.workers)
+                 params_from_args(args), args.workers)
 
 
 if __name__ == "__main__":

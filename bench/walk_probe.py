@@ -20,11 +20,7 @@ process pool of at most 2 workers.
     python -m bench.walk_probe forward --seeds 10
     python -m bench.walk_probe push --pushes 20
 
-Results with the defaults (SimConfig, CPGParams) on the 2-core dev machine:
-in place 60 s 0/10 falls, drift 0.57 m (+x), sole clearance median 2.8 cm
-(lowest step 2.5 cm); forward 0.04 m/step 20 s 0/10 falls, measured step
-0.045 m; push fall rate 0 % up to 1.0 N s, 10 % at 1.25, 60 % at 1.5, 100 %
-from 2.0 N s.
+Results of the open-loop gait: docs/experiments/motion.md.
 """
 
 from __future__ import annotations
@@ -36,7 +32,8 @@ from multiprocessing import Pool
 
 import numpy as np
 
-from plant.sim.biped_sim import BipedSim, SimConfig
+from plant.sim.biped_sim import BipedSim
+from plant.sim.config import SimConfig
 from services.motion.cpg import CPG, CPGParams
 
 CLEARANCE_MIN_STEPS = 5

@@ -8,7 +8,8 @@ from interfaces import keys
 from interfaces.admin import ServiceHealth
 from interfaces.base import SCHEMA_VERSION, Message
 from interfaces.codec import DecodeError, decode, encode
-from interfaces.control import LEARNING_MODES, MODES, FootstepPlan, LearnedOffsets, Mode, WalkCommand
+from interfaces.control import (LEARNING_MODES, MODE_CONTROLLERS, MODES, FootstepPlan, LearnedOffsets, Mode, WalkCommand,
+                                mode_services, mode_uses)
 from interfaces.estimation import StateEstimate, StepEvent
 from interfaces.experiment import FallEvent, GroundTruth, Push, Reset
 from interfaces.plant import JointTargets, SensorFrame
@@ -19,8 +20,8 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
 )
 
 __all__ = [
-    "ALL_MESSAGES", "LEARNING_MODES", "MODES", "SCHEMA_VERSION", "DecodeError", "FallEvent", "FootstepPlan",
+    "ALL_MESSAGES", "LEARNING_MODES", "MODE_CONTROLLERS", "MODES", "SCHEMA_VERSION", "DecodeError", "FallEvent", "FootstepPlan",
     "GroundTruth", "JointTargets", "LearnedOffsets", "Message", "Mode", "Push", "Reset",
     "SensorFrame", "ServiceHealth", "StateEstimate", "StepEvent", "WalkCommand",
-    "decode", "encode", "keys",
+    "decode", "encode", "keys", "mode_services", "mode_uses",
 ]

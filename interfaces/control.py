@@ -8,11 +8,30 @@ import msgspec
 
 from interfaces.base import Message, Vec2, Vec3
 
-#: Controller modes (DESIGN.md section 1).
+#: Controller modes: which controllers the CPG listens to.
 Mode = Literal["open_loop", "analytic", "learned", "learned_only"]
-MODES: tuple[str, ...] = ("open_loop", "analytic", "learned", "learned_only")
+#: mode -> the controllers whose outputs drive the CPG (the one place the mode topology is spelled):
+#: ``analytic`` gives the FootstepPlan (and with it the trunk attitude for the CPG's tilt
+#: compensation), ``learning`` the LearnedOffsets; both need ``estimation``.
+MODE_CONTROLLERS: dict[str, tuple[str, ...]] = {
+    "open_loop": (),
+    "analytic": ("estimation", "analytic"),
+    "learned": ("estimation", "analytic", "learning"),
+    "learned_only": ("estimation", "learning"),
+}
+MODES: tuple[str, ...] = tuple(MODE_CONTROLLERS)
 #: the modes in which the learning service updates its models
-LEARNING_MODES: tuple[str, ...] = ("learned", "learned_only")
+LEARNING_MODES: tuple[str, ...] = tuple(m for m, c in MODE_CONTROLLERS.items() if "learning" in c)
+
+
+def mode_uses(mode: str, controller: str) -> bool:
+    """Whether ``controller`` ("estimation", "analytic", "learning") drives the CPG in ``mode``."""
+    return controller in MODE_CONTROLLERS[mode]
+
+
+def mode_services(mode: str) -> tuple[str, ...]:
+    """The services a stack runs in ``mode``, in start order (the plant last: it starts the clock)."""
+    return (*MODE_CONTROLLERS[mode], "motion", "plant")
 
 
 class WalkCommand(Message, kw_only=True):

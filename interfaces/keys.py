@@ -1,6 +1,6 @@
 """Key-expression catalog: the only place a key is spelled.
 
-``biped/<robot>/<producer>/<topic>`` (DESIGN.md section 3). Admin keys:
+``biped/<robot>/<producer>/<topic>``. Admin keys:
 ``biped/<robot>/alive/<service>`` (liveliness) and ``biped/<robot>/<service>/health``.
 """
 

@@ -176,8 +176,7 @@ def constant_zmp(x0, v0, x_T, T, C):
 
         z = (x0 cosh(wT) + (v0/w) sinh(wT) - x_T) / (cosh(wT) - 1).
 
-    (This is the formula quoted in DESIGN.md section 6; it is exact, v0 enters
-    fully through the (v0/w) sinh(wT) term of x(T).) Only the position is
+    (It is exact: v0 enters fully through the (v0/w) sinh(wT) term of x(T).) Only the position is
     matched; the arrival velocity is whatever the dynamics give. Undefined for
     T = 0 (cosh(0) - 1 = 0): returns +-inf or nan there, callers clamp.
     """

@@ -23,7 +23,7 @@ Lagrange's equations with T = 1/2 (M+m) v^2 + m l cos(theta) v theta_dot
     m l^2 theta''  =  m g l sin(theta) - m l a cos(theta) - d theta'        (1)
     (M+m) a + m l (cos(theta) theta'' - sin(theta) theta'^2)  =  F           (2)
 
-Dividing (1) by m l gives the model equation of DESIGN.md section 6 plus damping::
+Dividing (1) by m l gives the model equation of the learning gradient plus damping::
 
     l theta''  =  g sin(theta) - a cos(theta) - (d / (m l)) theta'
 
@@ -71,7 +71,7 @@ d      N·m·s/rad     0.0       hinge damping; as a rate constant
                                zeta = d / (m l^2) in 1/s (``params.zeta``)
 =====  ============  ========  ==================================================
 
-Why l = 0.45 m: the robot (DESIGN.md section 7, NimbRo-OP-like kid size, legs
+Why l = 0.45 m: the robot (model/README.md, NimbRo-OP-like kid size, legs
 0.2 + 0.2 m, trunk 0.23 m) has its whole-body CoM about 0.45 m above the ground
 in the walking posture. The position-controlled hip holds the trunk rigidly on the
 stance leg, so after a push the trunk does not swing about the hip (a ~0.1 m

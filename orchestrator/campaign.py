@@ -23,18 +23,12 @@ A campaign is a TOML file (see ``campaigns/quick.toml``)::
     settle = 3.5                        # s, minimum time between two pushes (>= window)
     jitter = 0.9                        # s, uniform random extra delay: random gait phase
 
-    [learning]                          # only for the learned modes
-    eta = 0.15                          # learning rate (default: the learner's, services/learning)
-    dimensions = ["sagittal", "lateral", "timing"]
-    theta_source = "trunk"              # "trunk" | "com" (default: the learner's, "com")
-    use_phase = true                    # step phase as a further input (default: the learner's, false)
-    init_D = 3.0                        # LWPR initial distance metric: receptive-field width (default: the learner's, 1)
-    capture_input = true                # CoM capture point as a further input (default: the learner's, false)
-    capture_norm = 0.03                 # m, its normalisation (default: the learner's, 0.1)
+    [params.learner]                    # any section of the parameter tree (orchestrator/params.py):
+    eta = 0.15                          # sim, cpg, capture_step, estimator, learner; unset fields keep
+    theta_source = "trunk"              # their defaults (`biped params` prints them all)
 
-    [learning.gradient]                 # GradientParams (services/learning/gradient.py; default: theirs)
-    lean_deadband = 0.03                # m, dead zone of the lean term of G
-    timing_direction = true             # signed timing gradient
+    [params.learner.gradient]
+    lean_deadband = 0.03
 
 A fall ends the trial: the plant is reset and the campaign goes on with the
 next push after ``startup``. The impulses and delays are drawn once from
@@ -46,12 +40,13 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated
 
 import msgspec
 import numpy as np
 
 from interfaces import Mode
+from orchestrator.params import StackParams
 
 NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
@@ -82,40 +77,6 @@ class PushSchedule(msgspec.Struct, forbid_unknown_fields=True):
     jitter: NonNegative = 0.9
 
 
-def _set_fields(table: msgspec.Struct, skip: tuple[str, ...] = ()) -> dict:
-    """The fields of a table the file set (None = not set: the learner's default)."""
-    return {k: v for k in table.__struct_fields__ if k not in skip and (v := getattr(table, k)) is not None}
-
-
-class LearningGradient(msgspec.Struct, forbid_unknown_fields=True):
-    """The GradientParams fields a campaign may set (services/learning/gradient.py); None: the default."""
-
-    lean_deadband: Annotated[float, msgspec.Meta(ge=0.0, le=0.15)] | None = None
-    timing_direction: bool | None = None
-
-    def overrides(self) -> dict:
-        return _set_fields(self)
-
-
-class Learning(msgspec.Struct, forbid_unknown_fields=True):
-    eta: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] | None = None  # None: the learner's default
-    dimensions: list[Literal["sagittal", "lateral", "timing"]] = msgspec.field(
-        default_factory=lambda: ["sagittal", "lateral", "timing"])
-    theta_source: Literal["trunk", "com"] | None = None  # None: the learner's default
-    use_phase: bool | None = None  # None: the learner's default
-    init_D: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] | None = None  # None: the learner's default
-    capture_input: bool | None = None  # None: the learner's default
-    capture_norm: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] | None = None  # m; None: the learner's default
-    gradient: LearningGradient = msgspec.field(default_factory=LearningGradient)
-
-    def overrides(self) -> dict:
-        """The LearnerParams fields this table sets (services/learning/learner.py)."""
-        out = {"dimensions": tuple(self.dimensions), **_set_fields(self, skip=("dimensions", "gradient"))}
-        if gradient := self.gradient.overrides():
-            out["gradient"] = gradient
-        return out
-
-
 class Campaign(msgspec.Struct, forbid_unknown_fields=True):
     name: Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
     modes: Annotated[list[Mode], msgspec.Meta(min_length=1)]
@@ -125,7 +86,7 @@ class Campaign(msgspec.Struct, forbid_unknown_fields=True):
     workers: Annotated[int, msgspec.Meta(ge=1, le=16)] = 1
     record_steps: bool = False
     walk: Walk = msgspec.field(default_factory=Walk)
-    learning: Learning = msgspec.field(default_factory=Learning)
+    params: StackParams = msgspec.field(default_factory=StackParams)
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 import time
@@ -21,15 +22,22 @@ def configure(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--resume", action="store_true", help="continue the campaign stored in --out")
     run.add_argument("--modes", nargs="+", metavar="MODE",
                      help="run only these of the file's modes now (the others can follow with --resume)")
+    run.add_argument("--in-process", action="store_true",
+                     help="run the stacks in process (no bus): the same protocol and outcomes, faster")
     rep = sub.add_parser("report", help="write the figure(s) and report.md of a campaign folder")
     rep.add_argument("dir", type=Path)
+    rep.add_argument("--json", action="store_true",
+                     help="also print the summary (per mode J50, falls, walking falls, per-step profile ...) as JSON")
     val = sub.add_parser("validate", help="check a campaign file, start nothing")
     val.add_argument("file", type=Path)
 
 
 def run_and_report(file: Path, out: Path | None = None, workers: int | None = None, resume: bool = False,
-                   modes: list[str] | None = None) -> int:
+                   modes: list[str] | None = None, in_process: bool = False) -> int:
+    import msgspec
+
     from orchestrator.campaign_runner import code_version, run_campaign
+    from orchestrator.params import to_builtins
     from orchestrator.report import write_report
 
     try:
@@ -49,15 +57,18 @@ def run_and_report(file: Path, out: Path | None = None, workers: int | None = No
         print(f"biped campaign: {out / DB_NAME} exists: pass --resume to continue it, or another --out", file=sys.stderr)
         return 2
     store = ResultStore(out)
-    stored_hash = store.campaign_hash()
-    if stored_hash is not None and stored_hash != file_hash:
-        print(f"biped campaign: {out / DB_NAME} holds another campaign (file hash differs); use another --out",
-              file=sys.stderr)
-        return 2
-    if stored_hash is None:
-        import msgspec
-
-        store.write_campaign(c.name, str(file), file_hash, code_version(), msgspec.to_builtins(c))
+    params, backend = to_builtins(c.params), "in-process" if in_process else "services"
+    stored = store.campaign_record()
+    if stored is not None:
+        problem = ("another campaign (file hash differs)" if stored[0] != file_hash else
+                   "other parameters (the resolved tree differs)" if stored[1] != params else
+                   f"a run with the {stored[2]} backend" if stored[2] != backend else None)
+        if problem:
+            print(f"biped campaign: {out / DB_NAME} holds {problem}; use another --out", file=sys.stderr)
+            store.close()
+            return 2
+    else:
+        store.write_campaign(c.name, str(file), file_hash, code_version(), msgspec.to_builtins(c), params, backend)
     done = store.done()
     pending = [p for p in campaign_file.plan(c) if (p.mode, p.repeat, p.index) not in done
                and (modes is None or p.mode in modes)]
@@ -67,7 +78,7 @@ def run_and_report(file: Path, out: Path | None = None, workers: int | None = No
     try:
         if pending:
             started = time.monotonic()
-            progress = run_campaign(c, pending, store, out, n_workers)
+            progress = run_campaign(c, pending, store, out, n_workers, in_process=in_process)
             minutes = (time.monotonic() - started) / 60
             print(f"{progress.done} pushes in {minutes:.1f} min: {progress.done / minutes:.1f} pushes/min "
                   f"with {n_workers} workers ({progress.falls} falls, {progress.invalid} invalid)", flush=True)
@@ -91,7 +102,10 @@ def main(args: argparse.Namespace) -> int:
     if args.action == "report":
         from orchestrator.report import write_report
 
+        if not (args.dir / DB_NAME).exists():
+            print(f"biped campaign: {args.dir / DB_NAME}: no campaign database", file=sys.stderr)
+            return 2
         summary = write_report(args.dir)
-        print(f"figure: {summary['figure']}\nreport: {summary['report']}")
+        print(json.dumps(summary) if args.json else f"figure: {summary['figure']}\nreport: {summary['report']}")
         return 0
-    return run_and_report(args.file, args.out, args.workers, args.resume, args.modes)
+    return run_and_report(args.file, args.out, args.workers, args.resume, args.modes, args.in_process)

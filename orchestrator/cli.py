@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("bench.cli", "benchmarks that print JSON"),
     "trial": ("orchestrator.trial", "one lockstep trial of the full stack, result as JSON"),
     "campaign": ("orchestrator.campaign_cli", "run and report push campaigns"),
+    "params": ("orchestrator.commands.params", "print the resolved parameter tree with every default"),
     "fmu": ("orchestrator.commands.fmu", "build, check and co-simulate the pendulum-cart FMU"),
     "learning": ("services.learning.cli", "reset, export or import the learned models"),
 }

@@ -97,7 +97,7 @@ from interfaces.robot import CONTROL_DT
 from orchestrator.trial import PushSpec
 from plant.fmu import build as fmu_build
 from model.pendulum_cart import PendulumCartParams
-from plant.sim.biped_sim import SimConfig
+from plant.sim.config import SimConfig
 from plant.sim.service import SimPlant
 from services.motion.cpg import CPGParams
 from services.motion.service import MotionNode

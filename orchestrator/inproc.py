@@ -5,34 +5,47 @@ here is exactly what the services exchange.
 
 plant (SimPlant) -> estimation (EstimationNode) -> analytic (plan_for) and
 learning (LearningNode; each step's update made at once and swapped in at its due tick, as in lockstep) -> motion
-(MotionNode) -> plant, tick by tick, exactly the lockstep order. For quick
-experiments, tuning sweeps and benchmarks; campaigns and trials use the real
-services (orchestrator.trial, orchestrator.campaign_runner).
+(MotionNode) -> plant, tick by tick, exactly the lockstep order. Built from one
+``StackParams`` tree, as the services are. ``InProcessBackend`` runs the campaign
+protocol (orchestrator/protocol.py) on it: `biped campaign run FILE --in-process`.
 """
 
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
-from interfaces import LEARNING_MODES, FootstepPlan, LearnedOffsets, Push, WalkCommand, decode, encode
+from interfaces import (FallEvent, FootstepPlan, GroundTruth, JointTargets, LearnedOffsets, Push, StepEvent,
+                        WalkCommand, decode, encode, mode_uses)
 from interfaces.robot import CONTROL_DT
+from orchestrator.campaign import Campaign
+from orchestrator.params import StackParams
+from orchestrator.protocol import StackFailure
 from orchestrator.trial import PushSpec, Recording
-from plant.sim.biped_sim import SimConfig
 from plant.sim.service import SimPlant
-from services.analytic.capture_step import CaptureStepParams
 from services.analytic.service import plan_for
-from services.estimation.estimator import EstimatorParams
 from services.estimation.service import EstimationNode
-from services.learning.learner import LearnerParams, WalkLearner
+from services.learning.learner import WalkLearner
 from services.learning.service import LearningNode, UpdateJob, step_ends
-from services.motion.cpg import CPGParams
 from services.motion.service import MotionNode
-from services.runtime.params import params_from_env
+
+#: what a tick gives the caller: the controllers' outputs of that tick
+TickHook = Callable[[int, FootstepPlan | None, LearnedOffsets | None], None]
+
+
+class Tick(NamedTuple):
+    """One control tick of the chain: the ground truth after it, the fall it detected, the joint targets
+    it applied and the step the estimator ended on it (or None)."""
+
+    truth: GroundTruth
+    fall: FallEvent | None
+    targets: JointTargets
+    step: StepEvent | None
 
 
 def wire(msg):
@@ -42,82 +55,139 @@ def wire(msg):
 
 @dataclass
 class InProcessStack:
+    """One robot's chain in process; ``learning`` False freezes the learner (it still answers)."""
+
     mode: str = "open_loop"
     step_size: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    sim: SimConfig = field(default_factory=SimConfig)
-    cpg: CPGParams = field(default_factory=CPGParams)
-    capture: CaptureStepParams = field(default_factory=CaptureStepParams)
-    learner_params: LearnerParams = field(default_factory=LearnerParams)
-    estimator: EstimatorParams = field(default_factory=EstimatorParams)
+    params: StackParams = field(default_factory=StackParams)
     learning: bool = True
 
     def __post_init__(self) -> None:
-        self.plant = SimPlant(self.sim, 0)
-        self.estimation = EstimationNode(self.estimator)
-        self.motion = MotionNode(self.cpg)
-        self.learner = WalkLearner(self.learner_params)
-        self.learning_node = LearningNode(self.learner_params, copy.deepcopy(self.learner.models))
+        p = self.params
+        self.plant = SimPlant(p.sim, 0)
+        self.estimation = EstimationNode(p.estimator)
+        self.motion = MotionNode(p.cpg)
+        self.learner = WalkLearner(p.learner)
+        self.learning_node = LearningNode(p.learner, copy.deepcopy(self.learner.models))
         self.command = WalkCommand(tick=0, t=0.0, mode=self.mode, step_size=list(self.step_size),
                                    learning=self.learning)
 
-    @classmethod
-    def from_env(cls, mode: str, step_x: float = 0.0, ramp_time: float | None = None,
-                 learning: bool = False, learner_params: LearnerParams = LearnerParams()) -> "InProcessStack":
-        """A stack whose CPG, capture-step and estimator parameters honour BIPED_CPG / BIPED_CAPTURE_STEP /
-        BIPED_ESTIMATOR like the services do; ``ramp_time`` (s) overrides CPGParams.ramp_time."""
-        cpg = params_from_env(CPGParams, "BIPED_CPG")
-        if ramp_time is not None:
-            cpg = replace(cpg, ramp_time=ramp_time)
-        return cls(mode=mode, step_size=(step_x, 0.0, 0.0), cpg=cpg, learning=learning,
-                   capture=params_from_env(CaptureStepParams, "BIPED_CAPTURE_STEP"), learner_params=learner_params,
-                   estimator=params_from_env(EstimatorParams, "BIPED_ESTIMATOR"))
+    def set_command(self, mode: str, step_x: float, learning: bool = True) -> None:
+        """What a WalkCommand on the bus does: the mode and the step size (m/step) from the next tick."""
+        self.mode, self.step_size, self.learning = mode, (step_x, 0.0, 0.0), learning
+        self.command = WalkCommand(tick=0, t=0.0, mode=mode, step_size=[step_x, 0.0, 0.0], learning=learning)
 
     def _learn(self, job: UpdateJob | None) -> None:
         """The update the service's worker makes, done at once; the node swaps a copy of the models in at
         the job's due tick, as the learning service does in lockstep."""
         if job is not None:
             seq = self.learning_node.expect(job)
-            self.learner.step_end(job.samples, *step_ends(job.event, self.learner_params.gradient.foot_separation))
+            self.learner.step_end(job.samples, *step_ends(job.event, self.params.learner.gradient.foot_separation))
             self.learning_node.deliver(seq, copy.deepcopy(self.learner.models), self.learner.n_updates)
 
-    def episode(self, seed: int, duration: float, pushes: list[PushSpec] = (),
-                on_tick: Callable[[int, FootstepPlan | None, LearnedOffsets | None], None] | None = None) -> Recording:
-        """Reset with ``seed`` and run ``duration`` s (or until a fall); the learner keeps what it learned.
-        ``on_tick(tick, plan, offsets)``, if given, sees the controllers' outputs of every tick."""
+    def reset(self, seed: int) -> GroundTruth:
+        """A Reset with ``seed``, applied at the end of the next tick as the plant service does; the new
+        episode's first ground truth."""
         self.plant.request_reset(seed)
         self.plant.advance(np.asarray(self.plant.sim.sense().joint_pos))
-        start = self.plant.tick
-        for i, p in enumerate(pushes):
-            self.plant.request_push(Push(tick=start + int(round(p.at / CONTROL_DT)), t=0.0, push_id=i,
-                                         impulse=p.impulse, direction=list(p.direction), duration=p.duration))
-        rec = Recording(truth=[self.plant.ground_truth()])
-        end = start + int(round(duration / CONTROL_DT))
-        while self.plant.tick < end:
+        return self.plant.ground_truth()
+
+    def request_push(self, push: Push) -> None:
+        self.plant.request_push(push)
+
+    def run(self, on_tick: TickHook | None = None) -> Iterator[Tick]:
+        """Tick by tick, for ever; the learner learns at every step end and at the fall.
+        ``on_tick(tick, plan, offsets)`` sees the controllers' outputs."""
+        while True:
             frame = wire(self.plant.sensor_frame())
             state, step = self.estimation.tick(frame, self.command)
             state, step = wire(state), step and wire(step)
-            plan = wire(plan_for(state, self.command, self.capture)) if self.mode in ("analytic", "learned") else None
-            offsets = None
-            if self.mode in LEARNING_MODES:
-                offsets = wire(self.learning_node.tick(state, self.command))
+            plan = wire(plan_for(state, self.command, self.params.capture_step)) \
+                if mode_uses(self.mode, "analytic") else None
+            learning = mode_uses(self.mode, "learning")
+            offsets = wire(self.learning_node.tick(state, self.command)) if learning else None
             if step is not None:
-                rec.steps.append(step)
                 self._learn(self.learning_node.step_job(step, self.command))
             if on_tick is not None:
                 on_tick(self.plant.tick, plan, offsets)
             targets = wire(self.motion.tick(frame, self.command, plan, offsets, state))
             fall = self.plant.advance(np.asarray(targets.positions))
-            rec.truth.append(self.plant.ground_truth())
+            if fall is not None and learning:
+                self._learn(self.learning_node.fall_job(wire(fall), self.command))
+            yield Tick(self.plant.ground_truth(), fall, targets, step)
+
+    def episode(self, seed: int, duration: float, pushes: list[PushSpec] = (),
+                on_tick: TickHook | None = None) -> Recording:
+        """Reset with ``seed`` and run ``duration`` s (or until a fall); the learner keeps what it learned."""
+        first = self.reset(seed)
+        for i, p in enumerate(pushes):
+            self.request_push(Push(tick=first.tick + int(round(p.at / CONTROL_DT)), t=0.0, push_id=i,
+                                   impulse=p.impulse, direction=list(p.direction), duration=p.duration))
+        rec = Recording(truth=[first])
+        end = first.tick + int(round(duration / CONTROL_DT))
+        for tick in self.run(on_tick):
+            rec.truth.append(tick.truth)
+            if tick.step is not None:
+                rec.steps.append(tick.step)
+            if tick.fall is not None or tick.truth.tick >= end:
+                rec.fall = tick.fall
+                return rec
+        raise AssertionError("unreachable: run() never ends")
+
+
+class InProcessBackend:
+    """The campaign protocol's backend on an in-process stack (orchestrator.protocol.Backend)."""
+
+    def __init__(self, campaign: Campaign, robot: str = "inproc") -> None:
+        self.c = campaign
+        self.robot = robot
+        self.stack: InProcessStack | None = None
+        self.serving: tuple[str, int] | None = None
+        self.events: Iterator[GroundTruth | FallEvent] = iter(())
+        self.phases: dict[int, float] = {}
+
+    def prepare(self, mode: str, repeat: int) -> None:
+        if self.stack is None or self.serving != (mode, repeat):
+            self.stack = InProcessStack(mode=mode, step_size=(self.c.walk.step_size, 0.0, 0.0), params=self.c.params)
+            self.serving = (mode, repeat)
+
+    def new_trial(self, mode: str, step_size: float, seed: int) -> int:
+        self.stack.set_command(mode, step_size, learning=True)
+        first = self.stack.reset(seed)
+        self.phases.clear()
+        self.events = self._events()
+        return first.tick
+
+    def _events(self) -> Iterator[GroundTruth | FallEvent]:
+        """Ground truth and falls in the plant service's order (a fall before the truth of its tick)."""
+        for truth, fall, targets, _ in self.stack.run():
+            self.phases[targets.tick] = targets.phase
+            if len(self.phases) > 4000:  # the protocol asks for the phase of a push one window after it
+                for tick in list(self.phases)[:2000]:
+                    del self.phases[tick]
             if fall is not None:
-                rec.fall = fall
-                if self.mode in LEARNING_MODES:
-                    self._learn(self.learning_node.fall_job(wire(fall), self.command))
-                break
-        return rec
+                yield fall
+            yield truth
+
+    def push(self, push_id: int, at_tick: int, impulse: float, direction: tuple[float, float], duration: float) -> None:
+        self.stack.request_push(Push(tick=at_tick, t=0.0, push_id=push_id, impulse=impulse, direction=list(direction),
+                                     duration=duration))
+
+    def next_event(self) -> GroundTruth | FallEvent:
+        try:
+            return next(self.events)
+        except StopIteration:
+            raise StackFailure(f"{self.robot}: no episode running") from None
+
+    def phase_at(self, tick: int) -> float | None:
+        return self.phases.get(tick)
+
+    def abort(self) -> None:
+        self.stack, self.serving = None, None
 
 
 @lru_cache(maxsize=None)
-def bench_stack(mode: str, step_x: float = 0.0, ramp_time: float | None = None) -> InProcessStack:
-    """One non-learning ``InProcessStack.from_env`` per (mode, step_x, ramp_time) and process, reused over the
-    episodes of a benchmark (each episode resets the plant, estimator and CPG)."""
-    return InProcessStack.from_env(mode, step_x, ramp_time)
+def bench_stack(mode: str, step_x: float = 0.0, params: StackParams = StackParams()) -> InProcessStack:
+    """One non-learning ``InProcessStack`` per (mode, step_x, params) and process, reused over the episodes
+    of a benchmark (each episode resets the plant, estimator and CPG)."""
+    return InProcessStack(mode=mode, step_size=(step_x, 0.0, 0.0), params=params, learning=False)

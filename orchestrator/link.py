@@ -37,8 +37,8 @@ class RobotLink:
             self.decode_errors += 1
             return
         self._phases[msg.tick] = msg.phase
-        if len(self._phases) > 1000:
-            for tick in sorted(self._phases)[:500]:
+        if len(self._phases) > 1000:  # the oldest received first (a restarted stack counts ticks from 0 again)
+            for tick in list(self._phases)[:500]:
                 del self._phases[tick]
 
     def phase_at(self, tick: int) -> float | None:
@@ -46,9 +46,10 @@ class RobotLink:
         return self._phases.get(tick)
 
     def drain(self) -> None:
-        """Forget queued events (after a stack restart)."""
+        """Forget queued events and the gait phases seen (after a stack restart: its ticks start again at 0)."""
         while self.next_event(0.0) is not None:
             pass
+        self._phases.clear()
 
     def _subscribe(self, key: str, msg_type: type) -> zenoh.Subscriber:
         def on_sample(sample: zenoh.Sample) -> None:

@@ -3,14 +3,20 @@
 Written push by push, one transaction each, as the pushes are measured: a
 killed orchestrator loses at most the push in flight, and ``--resume`` skips
 exactly the pushes already stored (``UNIQUE(mode, repeat, push_index)``).
+Several processes may write one database (the in-process workers): SQLite's
+locks serialise them.
 
 Tables
 ======
 campaign  one row: name, file, file_hash (sha256 of the TOML), code_version
           (git describe, or the package version), spec (the validated campaign
-          as JSON), started (unix time)
+          as JSON), params (the resolved parameter tree the stacks ran with, JSON:
+          orchestrator/params.py), backend ("services" | "in-process"), started
+          (unix time)
 trials    one row per episode (Reset .. fall or end of its pushes): worker,
-          robot, mode, seed, started
+          robot, mode, seed, started, walking_fall (1 if the robot fell walking,
+          before the push; the push was retried in a new trial), failure (why the
+          stack failed during this trial, or NULL)
 pushes    one row per push: mode, repeat, push_index, trial_id, impulse (N s),
           direction_x/_y, duration (s), at_tick (plant tick of the push),
           phase (CPG gait phase at the push, rad), valid (0 if a service died
@@ -35,9 +41,10 @@ from pathlib import Path
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS campaign (
     id INTEGER PRIMARY KEY CHECK (id = 1), name TEXT, file TEXT, file_hash TEXT,
-    code_version TEXT, spec TEXT, started REAL);
+    code_version TEXT, spec TEXT, params TEXT, backend TEXT, started REAL);
 CREATE TABLE IF NOT EXISTS trials (
-    id INTEGER PRIMARY KEY, worker INTEGER, robot TEXT, mode TEXT, seed INTEGER, started REAL);
+    id INTEGER PRIMARY KEY, worker INTEGER, robot TEXT, mode TEXT, seed INTEGER, started REAL,
+    walking_fall INTEGER NOT NULL DEFAULT 0, failure TEXT);
 CREATE TABLE IF NOT EXISTS pushes (
     id INTEGER PRIMARY KEY, mode TEXT NOT NULL, repeat INTEGER NOT NULL DEFAULT 0,
     push_index INTEGER NOT NULL, trial_id INTEGER,
@@ -79,19 +86,28 @@ class ResultStore:
         out_dir.mkdir(parents=True, exist_ok=True)
         self.path = out_dir / DB_NAME
         self._lock = threading.Lock()
-        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
+        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=60.0)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=FULL")
         self._db.executescript(SCHEMA)
 
-    def campaign_hash(self) -> str | None:
-        row = self._db.execute("SELECT file_hash FROM campaign WHERE id = 1").fetchone()
-        return row[0] if row else None
+    def campaign_record(self) -> tuple[str, dict, str] | None:
+        """(file hash, resolved parameters, backend) of the stored campaign, or None before the first run."""
+        row = self._db.execute("SELECT file_hash, params, backend FROM campaign WHERE id = 1").fetchone()
+        return (row[0], json.loads(row[1]), row[2]) if row else None
 
-    def write_campaign(self, name: str, file: str, file_hash: str, code_version: str, spec: dict) -> None:
+    def write_campaign(self, name: str, file: str, file_hash: str, code_version: str, spec: dict, params: dict,
+                       backend: str) -> None:
         with self._lock:
-            self._db.execute("INSERT OR REPLACE INTO campaign VALUES (1, ?, ?, ?, ?, ?, ?)",
-                             (name, file, file_hash, code_version, json.dumps(spec), time.time()))
+            self._db.execute("INSERT OR REPLACE INTO campaign VALUES (1, ?, ?, ?, ?, ?, ?, ?, ?)",
+                             (name, file, file_hash, code_version, json.dumps(spec), json.dumps(params), backend,
+                              time.time()))
+
+    def counts(self) -> tuple[int, int, int]:
+        """(pushes stored, valid falls, invalid pushes)."""
+        n, falls, invalid = self._db.execute(
+            "SELECT count(*), coalesce(sum(fell AND valid), 0), coalesce(sum(NOT valid), 0) FROM pushes").fetchone()
+        return int(n), int(falls), int(invalid)
 
     def done(self) -> set[tuple[str, int, int]]:
         """(mode, repeat, push_index) of every stored push."""
@@ -102,6 +118,16 @@ class ResultStore:
             cur = self._db.execute("INSERT INTO trials (worker, robot, mode, seed, started) VALUES (?, ?, ?, ?, ?)",
                                    (worker, robot, mode, seed, time.time()))
             return int(cur.lastrowid)
+
+    def mark_walking_fall(self, trial_id: int) -> None:
+        """The trial ended in a fall while walking, before its push."""
+        with self._lock:
+            self._db.execute("UPDATE trials SET walking_fall = 1 WHERE id = ?", (trial_id,))
+
+    def note_failure(self, trial_id: int, reason: str) -> None:
+        """The stack failed during the trial (its push is stored as invalid)."""
+        with self._lock:
+            self._db.execute("UPDATE trials SET failure = ? WHERE id = ?", (reason, trial_id))
 
     def write_push(self, r: PushResult) -> None:
         """Store one push (and its steps) in one transaction."""

@@ -27,21 +27,15 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from interfaces import MODES, FallEvent, GroundTruth, StepEvent
+from interfaces import MODES, FallEvent, GroundTruth, StepEvent, mode_services
 from interfaces.robot import CONTROL_DT
 from orchestrator import gait_metrics
 from orchestrator.link import RobotLink
+from orchestrator.params import StackParams, service_env
+from orchestrator.protocol import until_fall
 from orchestrator.stack import BusClient, LocalStack
-from services.motion.cpg import CPGParams
 from services.runtime.config import RuntimeConfig
 
-STARTUP_S = CPGParams().stand_time + CPGParams().ramp_time  # s: the CPG start-up (stand, then amplitude ramp)
-MODE_SERVICES: dict[str, tuple[str, ...]] = {
-    "open_loop": ("motion", "plant"),
-    "analytic": ("estimation", "analytic", "motion", "plant"),
-    "learned": ("estimation", "analytic", "learning", "motion", "plant"),
-    "learned_only": ("estimation", "learning", "motion", "plant"),
-}
 
 
 @dataclass(frozen=True)
@@ -68,11 +62,6 @@ class Recording:
     truth: list[GroundTruth] = field(default_factory=list)
     steps: list[StepEvent] = field(default_factory=list)
     fall: FallEvent | None = None
-
-
-def until_fall(truth: list[GroundTruth], fall: FallEvent | None) -> list[GroundTruth]:
-    """The ground truth up to the fall tick: the FallEvent may arrive after later ground truth."""
-    return truth if fall is None else [g for g in truth if g.tick <= fall.tick]
 
 
 def record_trial(link: RobotLink, mode: str, step_size, seed: int, duration: float,
@@ -103,7 +92,8 @@ def record_trial(link: RobotLink, mode: str, step_size, seed: int, duration: flo
             rec.fall = ev
 
 
-def summarize(rec: Recording) -> dict:
+def summarize(rec: Recording, startup: float) -> dict:
+    """The trial's figures; gait figures over the steps after ``startup`` s (the CPG's start-up)."""
     tr = rec.truth
     t0 = tr[0].t
     t = np.array([g.t for g in tr]) - t0
@@ -111,7 +101,7 @@ def summarize(rec: Recording) -> dict:
     lf, rf = np.array([g.left_foot for g in tr]), np.array([g.right_foot for g in tr])
     tilt = np.array([np.hypot(g.trunk_rpy[0], g.trunk_rpy[1]) for g in tr])
     steps = gait_metrics.find_steps(sole, lf, rf)
-    after = t[steps.index] > STARTUP_S if len(steps.index) else np.zeros(0, bool)
+    after = t[steps.index] > startup if len(steps.index) else np.zeros(0, bool)
     lengths, clear = steps.length[after], steps.clearance[after]
     return {
         "fell": rec.fall is not None,
@@ -139,11 +129,15 @@ def trajectory_hash(truth: list[GroundTruth]) -> str:
 
 def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float = 0.0, pushes=(),
               seed: int = 0, config: RuntimeConfig | None = None, run_dir: Path | None = None,
-              health: bool = False) -> dict:
-    """Bring up a private stack, run one trial, tear it down; the JSON-able result."""
+              health: bool = False, params: StackParams = StackParams()) -> dict:
+    """Bring up a private stack with ``params``, run one trial, tear it down; the JSON-able result, with the
+    resolved parameters and the code version it was made with."""
+    from orchestrator.campaign_runner import code_version
+    from orchestrator.params import to_builtins
+
     config = config or RuntimeConfig.from_env(robot=f"trial{os.getpid()}")
     run_dir = run_dir or Path(tempfile.mkdtemp(prefix="biped-trial-"))
-    stack = LocalStack(config, MODE_SERVICES[mode], run_dir, {"BIPED_SEED": str(seed)})
+    stack = LocalStack(config, mode_services(mode), run_dir, {"BIPED_SEED": str(seed), **service_env(params)})
     wall0 = time.monotonic()
     stack.start()
     session = zenoh.open(config.zenoh_config("client"))
@@ -152,7 +146,7 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
         t_run = time.monotonic()
         rec = record_trial(link, mode, (step_size, 0.0, 0.0), seed, duration, list(pushes), episode=1)
         wall_run = time.monotonic() - t_run
-        result = summarize(rec)
+        result = summarize(rec, params.cpg.stand_time + params.cpg.ramp_time)
         result.update(mode=mode, seed=seed, wall_time=round(time.monotonic() - wall0, 2),
                       loop_rtf=round(result["sim_time"] / wall_run, 2), commanded_step_size=step_size)
         if health:
@@ -162,6 +156,7 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
             result["handler_p99_ms"] = {s: round(h.handler_p99_ms, 3) for s, h in health_of.items()}
             result["deadline_misses"] = {s: h.deadline_misses for s, h in health_of.items()}
             admin.close()
+        result.update(code_version=code_version(), params=to_builtins(params))
         return result
     finally:
         link.close()
@@ -170,7 +165,9 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--mode", choices=MODES, default="open_loop")
+    from orchestrator.params import add_params_argument
+
+    parser.add_argument("--mode", choices=MODES, default="open_loop", help="controller mode (default %(default)s)")
     parser.add_argument("--duration", type=float, default=20.0, help="plant time, s")
     parser.add_argument("--step-size", type=float, default=0.0, help="commanded sagittal step size, m/step")
     parser.add_argument("--push", type=PushSpec.parse, action="append", default=[], metavar="J@T",
@@ -178,10 +175,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--health", action="store_true", help="add each service's handler p99 (ms) and deadline misses")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    add_params_argument(parser)
 
 
 def main(args: argparse.Namespace) -> int:
     from orchestrator.cli import print_result
 
-    print_result(run_trial(args.mode, args.duration, args.step_size, args.push, args.seed, health=args.health), args.json)
+    from orchestrator.params import params_from_args
+
+    params = params_from_args(args)
+    print_result(run_trial(args.mode, args.duration, args.step_size, args.push, args.seed, health=args.health,
+                           params=params), args.json)
     return 0

@@ -2,6 +2,8 @@
 
 from dataclasses import astuple, replace
 
+import msgspec
+
 import pytest
 
 from interfaces import StateEstimate, WalkCommand
@@ -42,8 +44,8 @@ def test_the_com_at_its_rest_point_plans_an_in_place_step():
 
 
 def test_the_lipm_law_measures_from_the_rest_point():
-    shifted = replace(P, law="lipm", com_offset_x=0.02, com_offset_y=0.01)
-    at_foot = replace(P, law="lipm", com_offset_x=0.0, com_offset_y=0.0)
+    shifted = msgspec.structs.replace(P, law="lipm", com_offset_x=0.02, com_offset_y=0.01)
+    at_foot = msgspec.structs.replace(P, law="lipm", com_offset_x=0.0, com_offset_y=0.0)
     inp = CaptureStepInput(x=0.01, v_x=0.1, y=-0.04, v_y=0.05, support="left", elapsed=0.1)
     moved = replace(inp, x=inp.x + 0.02, y=inp.y - 0.01)  # swing side of a left support is -y
     assert astuple(capture_step(moved, shifted)) == pytest.approx(astuple(capture_step(inp, at_foot)), abs=1e-12)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
+import json
 import os
 import re
 import signal
@@ -45,8 +45,11 @@ def write(tmp_path: Path, text: str) -> Path:
     (GOOD.format(count=2).replace('["open_loop"]', '["walking"]'), "modes"),  # unknown mode
     (GOOD.format(count=2).replace("settle = 2.0", "settle = 1.0"), "push.settle"),  # outcome window overlap
     (GOOD.format(count=2).replace("window = 1.5", "window = "), "syntax"),  # not TOML
-    (GOOD.format(count=2) + '[learning]\ntheta_source = "imu"\n', "learning.theta_source"),  # unknown source
-    (GOOD.format(count=2) + '[learning.gradient]\nquiet = 0.1\n', "learning.gradient"),  # unknown field
+    (GOOD.format(count=2) + '[params.learner]\ntheta_source = "imu"\n', "params.learner.theta_source"),  # unknown source
+    (GOOD.format(count=2) + '[params.learner.gradient]\nquiet = 0.1\n', "params.learner.gradient"),  # unknown field
+    (GOOD.format(count=2) + '[params.cpg]\nstep_freq = "fast"\n', "params.cpg.step_freq"),  # wrong type
+    (GOOD.format(count=2) + '[params.sim]\nlatency_ticks = -1\n', "params.sim.latency_ticks"),  # out of range
+    (GOOD.format(count=2) + '[learning]\neta = 0.2\n', "learning"),  # the old table is unknown
 ])
 def test_malformed_campaign_names_file_key_reason(tmp_path, text, key):
     path = write(tmp_path, text)
@@ -66,22 +69,34 @@ def test_malformed_campaign_exits_2_with_one_line_and_starts_nothing(tmp_path):
     assert not out.exists()
 
 
-def test_learning_table_reaches_the_learning_service_environment(tmp_path):
-    from orchestrator.campaign_runner import learning_env
-    from services.learning.service import params_from_env
+def test_params_tables_reach_every_service_through_biped_params(tmp_path):
+    """A campaign's [params.*] tables are the services' parameters: each service's section of BIPED_PARAMS
+    (what ServiceBackend and `biped trial` hand the stack) decodes to the file's values, the rest defaults."""
+    from orchestrator.params import StackParams, service_env
+    from plant.sim.config import SimConfig
+    from services.analytic.capture_step import CaptureStepParams
+    from services.estimation.estimator import EstimatorParams
+    from services.learning.learner import LearnerParams
+    from services.motion.cpg import CPGParams
+    from services.runtime.params import section_from_env
 
-    text = (GOOD.format(count=2) + '[learning]\neta = 0.2\ndimensions = ["sagittal"]\ntheta_source = "trunk"\n'
-            'use_phase = true\ninit_D = 3.0\ncapture_input = true\ncapture_norm = 0.03\n'
-            '[learning.gradient]\nlean_deadband = 0.03\ntiming_direction = true\n')
-    env = learning_env(cf.load(write(tmp_path, text))[0])
-    p = params_from_env(env)
+    text = (GOOD.format(count=2) + '[params.learner]\neta = 0.2\ndimensions = ["sagittal"]\ntheta_source = "trunk"\n'
+            'use_phase = true\ninit_D = 3.0\n[params.learner.gradient]\nlean_deadband = 0.03\n'
+            '[params.cpg]\ncarry_urgency = true\n[params.sim]\nlatency_ticks = 2\n'
+            '[params.capture_step]\nsagittal_gain = 0.6\n[params.estimator]\nattitude_source = "accelerometer"\n')
+    c = cf.load(write(tmp_path, text))[0]
+    env = service_env(c.params)
+    sections = {"sim": SimConfig, "cpg": CPGParams, "capture_step": CaptureStepParams, "estimator": EstimatorParams,
+                "learner": LearnerParams}
+    assert set(sections) == set(StackParams.__struct_fields__)
+    got = {name: section_from_env(name, cls, env) for name, cls in sections.items()}
+    assert got == {name: getattr(c.params, name) for name in sections}
+    p = got["learner"]
     assert (p.eta, p.dimensions, p.theta_source, p.use_phase, p.init_D) == (0.2, ("sagittal",), "trunk", True, 3.0)
-    assert (p.capture_input, p.capture_norm) == (True, 0.03)
-    assert (p.gradient.lean_deadband, p.gradient.timing_direction) == (0.03, True)
-    plain = params_from_env(learning_env(cf.load(write(tmp_path, GOOD.format(count=2)))[0]))
-    default = type(p)()
-    assert ((plain.eta, plain.theta_source, plain.use_phase, plain.init_D)
-            == (default.eta, default.theta_source, default.use_phase, default.init_D))
+    assert (p.gradient.lean_deadband, p.gradient.quiet_band) == (0.03, LearnerParams().gradient.quiet_band)
+    assert (got["cpg"].carry_urgency, got["sim"].latency_ticks, got["capture_step"].sagittal_gain,
+            got["estimator"].attitude_source) == (True, 2, 0.6, "accelerometer")
+    assert cf.load(write(tmp_path, GOOD.format(count=2)))[0].params == StackParams()
 
 
 @pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "campaigns").glob("*.toml")), ids=lambda p: p.name)
@@ -198,7 +213,7 @@ impulse = { values = [0.5] }
 window = 1.5
 settle = 2.0
 jitter = 0.4
-[learning]
+[params.learner]
 eta = 0.3
 """
 
@@ -237,7 +252,7 @@ impulse = { values = [2.5, 0.8, 2.0] }
 window = 1.5
 settle = 2.0
 jitter = 0.9
-[learning]
+[params.learner]
 eta = 0.5
 """
 
@@ -245,27 +260,30 @@ eta = 0.5
 @pytest.mark.integration
 def test_a_campaign_rerun_measures_the_same_pushes(tmp_path, private_config):
     """Lockstep trials seeded by their block (not by which worker ran them when), learning swapped at fixed
-    ticks: two runs of one campaign file with two workers store the same outcomes, push for push."""
-    outcomes = []
-    for run in ("a", "b"):
+    ticks: two runs of one campaign file with two workers store the same outcomes, push for push; and the
+    in-process backend (--in-process) stores the same database rows as the service processes."""
+    outcomes, records = {}, {}
+    for run, extra in (("a", ()), ("b", ()), ("inproc", ("--in-process",))):
         out, env = tmp_path / run, campaign_env(private_config, tmp_path / run)
-        proc = start_campaign(write(tmp_path, REPRODUCIBLE), out, env, "--workers", "2")
+        env["BIPED_PARAMS"] = '{"cpg": {"step_freq": 3.0}}'  # the campaign hands its own tree: this one is unseen
+        proc = start_campaign(write(tmp_path, REPRODUCIBLE), out, env, "--workers", "2", *extra)
         try:
             text, _ = proc.communicate(timeout=400)
             assert proc.returncode == 0, text
         finally:
             kill_tree_leftovers(out)
         con = sqlite3.connect(out / "results.sqlite")
-        outcomes.append(con.execute("SELECT mode, repeat, push_index, valid, fell, time_to_fall, max_tilt, step_sizes "
-                                    "FROM pushes ORDER BY mode, repeat, push_index").fetchall())
+        outcomes[run] = con.execute("SELECT mode, repeat, push_index, valid, fell, time_to_fall, max_tilt, step_sizes, "
+                                    "recovery_steps, phase FROM pushes ORDER BY mode, repeat, push_index"
+                                    ).fetchall()
+        records[run] = con.execute("SELECT params, backend FROM campaign").fetchone()
         con.close()
-    assert len(outcomes[0]) == 12 and all(r[3] == 1 for r in outcomes[0])
-    assert 0 < sum(r[4] for r in outcomes[0]) < 12  # some pushes fell, some did not
-    assert outcomes[0] == outcomes[1]
-    # the in-process replay of the campaign (biped bench push-profile) measures the same outcomes
-    from bench import push_profile
+    assert len(outcomes["a"]) == 12 and all(r[3] == 1 for r in outcomes["a"])
+    assert 0 < sum(r[4] for r in outcomes["a"]) < 12  # some pushes fell, some did not
+    assert outcomes["a"] == outcomes["b"] == outcomes["inproc"]
+    from orchestrator.params import StackParams, resolve, to_builtins
 
-    replay = push_profile.run(argparse.Namespace(campaign=write(tmp_path, REPRODUCIBLE), modes=None, count=None,
-                                                 repeats=None, workers=2, params="{}", jobs=1))
-    stored = {(r[0], f"{r[1]}/{r[2]}"): bool(r[4]) for r in outcomes[0]}
-    assert stored == {(m, k): f for m, v in replay["modes"].items() for k, f in v["fell"].items()}
+    stored = json.loads(records["a"][0])
+    assert records["a"][1] == "services" and records["inproc"][1] == "in-process"
+    assert stored == json.loads(records["inproc"][0]) == to_builtins(resolve({"learner": {"eta": 0.5}}))
+    assert stored["cpg"] == to_builtins(StackParams().cpg)

@@ -2,6 +2,8 @@
 
 from dataclasses import replace
 
+import msgspec
+
 import numpy as np
 import pytest
 
@@ -28,7 +30,7 @@ def on_reference(step_x: float, elapsed: float, params: CaptureStepParams = P) -
 @pytest.mark.parametrize("step_x", [0.0, 0.03, 0.06])
 def test_standing_still_steps_in_place_and_commanded_steps_are_kept(step_x):
     # reference gait at about the plan's own step time (the LIPM lateral timing): S~ comes back
-    params = replace(P, nominal_step_time=0.3)
+    params = msgspec.structs.replace(P, nominal_step_time=0.3)
     inp = on_reference(step_x, 0.1, params)
     plan = kinematic_step(inp, params)
     T_step = inp.elapsed + params.latency + params.exchange_lag + plan.time_remaining
@@ -63,7 +65,7 @@ def test_big_push_steps_early_within_the_limits():
 
 def test_lateral_part_is_the_lipm_law_and_mirrors():
     inp = on_reference(0.0, 0.1)
-    lipm = capture_step(inp, replace(P, max_step_x=P.kinematic_max_step_x, min_step_time=P.kinematic_min_step_time))
+    lipm = capture_step(inp, msgspec.structs.replace(P, max_step_x=P.kinematic_max_step_x, min_step_time=P.kinematic_min_step_time))
     plan = kinematic_step(inp, P)
     assert plan.footstep_y == lipm.footstep_y < 0  # the right foot swings
     mirrored = kinematic_step(replace(inp, y=-inp.y, v_y=-inp.v_y, support="right"), P)
@@ -75,7 +77,7 @@ def test_lateral_part_is_the_lipm_law_and_mirrors():
 def test_plan_step_selects_the_law():
     inp = on_reference(0.03, 0.1)
     assert plan_step(inp, P) == kinematic_step(inp, P)
-    lipm = replace(P, law="lipm")
+    lipm = msgspec.structs.replace(P, law="lipm")
     assert plan_step(inp, lipm) == capture_step(inp, lipm)
     with pytest.raises(ValueError):
-        plan_step(inp, replace(P, law="nope"))
+        plan_step(inp, msgspec.structs.replace(P, law="nope"))

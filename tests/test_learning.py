@@ -323,13 +323,16 @@ def test_the_robot_on_the_floor_teaches_nothing():
     assert node.step_job(_step_event(9, episode=2), cmd) is not None
 
 
-def test_learner_parameters_from_overrides_are_checked():
-    from services.learning.learner import learner_params
-    from services.learning.service import params_from_env
+def test_learner_parameters_come_from_their_section_of_biped_params():
+    from services.runtime.params import ParamsError, section_from_env
 
-    p = params_from_env({"BIPED_LEARNING": '{"gradient": {"quiet_band": 0.01}}', "BIPED_LEARNING_DIMENSIONS": "sagittal"})
-    assert (p.gradient.quiet_band, p.dimensions) == (0.01, ("sagittal",))
-    for bad, message in (({"bogus": 1}, "unknown fields"), ({"dimensions": ["pitch"]}, "unknown \\['pitch'\\]"),
-                         ({"gradient": {"x": 1}}, "unknown gradient fields")):
-        with pytest.raises(ValueError, match=message):
-            learner_params(bad)
+    env = {"BIPED_PARAMS": '{"learner": {"gradient": {"quiet_band": 0.01}, "dimensions": ["sagittal"]}}'}
+    p = section_from_env("learner", LearnerParams, env)
+    assert (p.gradient.quiet_band, p.dimensions, p.eta) == (0.01, ("sagittal",), LearnerParams().eta)
+    for bad, message in (('{"learner": {"bogus": 1}}', "learner: Object contains unknown field `bogus`"),
+                         ('{"learner": {"dimensions": ["pitch"]}}', r"learner.dimensions\[0\]: Invalid enum value 'pitch'"),
+                         ('{"learner": {"gradient": {"x": 1}}}', "learner.gradient: Object contains unknown field `x`"),
+                         ('{"learner": {"eta": -0.1}}', r"learner.eta: Expected `float` > 0.0"),
+                         ('{"learning": {}}', r"unknown sections \['learning'\]")):
+        with pytest.raises(ParamsError, match=message):
+            section_from_env("learner", LearnerParams, {"BIPED_PARAMS": bad})

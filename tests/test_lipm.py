@@ -89,7 +89,7 @@ def test_constant_zmp_lands_on_target(T):
 
 
 def test_constant_zmp_depends_on_v0_fully():
-    # the DESIGN.md formula, checked against the independent linear solve in z
+    # constant_zmp's closed form, checked against the independent linear solve in z
     x0, v0, x_T, T = 0.02, 0.3, 0.05, 0.4
     ch, sh = np.cosh(W * T), np.sinh(W * T)
     z_solve = np.linalg.solve([[1 - ch]], [x_T - x0 * ch - v0 / W * sh])[0]

@@ -39,7 +39,7 @@ def _steps(rng: np.random.Generator, e0: float) -> list[dict]:
 def campaign(tmp_path_factory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("campaign")
     store = ResultStore(out)
-    store.write_campaign("synthetic", "campaigns/synthetic.toml", "ab" * 32, "v0-test", {})
+    store.write_campaign("synthetic", "campaigns/synthetic.toml", "ab" * 32, "v0-test", {}, {}, "services")
     rng = np.random.default_rng(1234)
     for mode, j50 in TRUE_J50.items():
         j = rng.uniform(0.0, 4.0, N_PUSHES)

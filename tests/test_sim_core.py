@@ -5,7 +5,8 @@ import pytest
 
 from interfaces.robot import JOINT_NAMES
 from model.robot import joint_limits, load_urdf_text
-from plant.sim.biped_sim import BipedSim, Fall, SimConfig, standing_pose
+from plant.sim.biped_sim import BipedSim, Fall, standing_pose
+from plant.sim.config import SimConfig
 from services.motion.cpg import CPG
 
 

@@ -48,12 +48,13 @@ def test_learning_in_lockstep_equals_the_in_process_stack(tmp_path, private_conf
     from orchestrator.inproc import InProcessStack
     from orchestrator.link import RobotLink
     from orchestrator.stack import LocalStack, start_router, stop_pid_file
-    from orchestrator.trial import MODE_SERVICES, record_trial, trajectory_hash
+    from interfaces import mode_services
+    from orchestrator.trial import record_trial, trajectory_hash
 
     episodes = [(1000, 7.5, [PushSpec(2.5, 6.2)]), (1001, 7.0, [])]
     config = private_config("lrn")
     start_router(config, tmp_path)
-    stack = LocalStack(config, MODE_SERVICES["learned_only"], tmp_path,
+    stack = LocalStack(config, mode_services("learned_only"), tmp_path,
                        {"BIPED_SEED": "0", "BIPED_LEARNING_DIR": str(tmp_path / "models")})
     stack.start()
     session = zenoh.open(config.zenoh_config("client"))

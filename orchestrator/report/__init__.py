@@ -33,6 +33,7 @@ def _mode_summary(p: ModePushes, curve: FallCurve, fit: LogisticFit) -> dict:
     sizes = [np.hypot(*s) for i in survived for s in p.step_sizes[i]]
     rec = [p.recovery_steps[i] for i in survived if p.recovery_steps[i] is not None]
     return {"pushes": int(p.fell.size), "invalid": p.invalid, "falls": int(p.fell.sum()),
+            "walking_falls": p.walking_falls,
             "fall_rate": float(p.fell.mean()) if p.fell.size else None,
             "j50": fit.j50, "j50_ci": list(fit.j50_ci) if fit.j50_ci else [None, None], "j50_label": fit.label(),
             "a": fit.a if np.isfinite(fit.a) else None, "b": fit.b if np.isfinite(fit.b) else None,
@@ -41,12 +42,18 @@ def _mode_summary(p: ModePushes, curve: FallCurve, fit: LogisticFit) -> dict:
             "step_size_mean": float(np.mean(sizes)) if sizes else None}
 
 
+def _rounded(values: np.ndarray, digits: int) -> list[float | None]:
+    return [round(float(v), digits) if np.isfinite(v) else None for v in values]
+
+
 def write_report(out_dir: Path) -> dict:
     """Read ``out_dir/results.sqlite``; write Fig. 4, Fig. 5 (if steps were recorded), Fig. 6 (if a mode ran
     several repeats) and ``report.md`` into ``out_dir``. Returns per mode pushes, invalid, falls, fall_rate,
     j50 / j50_ci (N·s, None if not estimable), j50_label, a, b, survived_90 (bin edges, N·s),
-    recovery_steps_mean, step_size_mean (m), paired_vs_<previous mode>, error_first3_mean (m), steps_to_1cm,
-    learning_curve where they apply, and the paths "figure", "report", "fig5" and "fig6" (None if not drawn)."""
+    recovery_steps_mean, step_size_mean (m), walking_falls, paired_vs_<previous mode>, error_first3_mean (m),
+    steps_to_1cm, per_step (n, mean and mean |step-size error| in m, trunk pitch at step end in deg, per step
+    after the push), learning_curve where they apply, and the paths "figure", "report", "fig5" and "fig6"
+    (None if not drawn)."""
     out_dir = Path(out_dir)
     campaign, pushes = read_campaign(out_dir / DB_NAME)
     modes = [m for m in MODE_ORDER if m in pushes] + sorted(m for m in pushes if m not in MODE_ORDER)
@@ -63,6 +70,9 @@ def write_report(out_dir: Path) -> dict:
     for m, pr in profiles.items():
         summary[m]["error_first3_mean"] = mean_error_first_steps(pushes[m].steps)
         summary[m]["steps_to_1cm"] = steps_to_settle(pr)
+        summary[m]["per_step"] = {"n": pr.n.tolist(), "error_mean_m": _rounded(pr.err_mean, 4),
+                                  "abs_error_m": _rounded(pr.abs_err_mean, 4),
+                                  "pitch_deg": _rounded(np.degrees(pr.pitch_mean), 2)}
     runs = {m: falls_by_repeat(pushes[m].fell_by_key()) for m in modes}
     learning = {m: learning_curve(r) for m, r in runs.items() if len(r) > 1}
     for m, c in learning.items():

@@ -19,6 +19,8 @@ class Campaign:
     file: str
     file_hash: str  # sha256 of the campaign TOML
     code_version: str
+    backend: str  # "services" | "in-process"
+    params: dict | None  # the resolved parameter tree the stacks ran with (orchestrator/params.py)
 
 
 @dataclass(frozen=True)
@@ -33,6 +35,7 @@ class ModePushes:
     steps: list[np.ndarray]  # per survived push with step rows: (steps, 2) array of
     # [size_x - commanded_x (m), theta_pitch_e (rad)], ordered by time after the push
     invalid: int  # pushes with valid != 1
+    walking_falls: int  # trials that ended in a fall before their push (the push was retried)
 
     def fell_by_key(self) -> dict[tuple[int, int], bool]:
         """(repeat, push_index) -> fell."""
@@ -45,7 +48,9 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
         raise FileNotFoundError(path)
     db = sqlite3.connect(path)
     try:
-        row = db.execute("SELECT name, file, file_hash, code_version FROM campaign WHERE id = 1").fetchone()
+        row = db.execute("SELECT name, file, file_hash, code_version, backend, params FROM campaign WHERE id = 1"
+                         ).fetchone()
+        walking = dict(db.execute("SELECT mode, SUM(walking_fall) FROM trials GROUP BY mode"))
         invalid = dict(db.execute("SELECT mode, COUNT(*) FROM pushes WHERE valid != 1 OR valid IS NULL GROUP BY mode"))
         valid = db.execute("SELECT mode, repeat, push_index, impulse, fell, recovery_steps, step_sizes FROM pushes "
                            "WHERE valid = 1 ORDER BY id").fetchall()
@@ -61,7 +66,8 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
     steps: dict[str, dict[int, list[tuple[float, float]]]] = {}
     for mode, push_id, sx, cx, pitch in step_rows:
         steps.setdefault(mode, {}).setdefault(push_id, []).append((sx - cx, pitch))
-    campaign = Campaign(*(row or ("unknown",) * 4))
+    campaign = Campaign(*row[:5], json.loads(row[5]) if row[5] else None) if row else \
+        Campaign("unknown", "unknown", "unknown", "unknown", "unknown", None)
     return campaign, {m: ModePushes(
         keys=[(repeat, index) for repeat, index, *_ in rows],
         impulse=np.array([r[2] for r in rows], dtype=float),
@@ -69,4 +75,4 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
         recovery_steps=[r[4] for r in rows],
         step_sizes=[json.loads(r[5]) if r[5] else [] for r in rows],
         steps=[np.array(v, dtype=float) for v in steps.get(m, {}).values()],
-        invalid=int(invalid.get(m, 0))) for m, rows in pushes.items()}
+        invalid=int(invalid.get(m, 0)), walking_falls=int(walking.get(m) or 0)) for m, rows in pushes.items()}

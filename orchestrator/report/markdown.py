@@ -19,11 +19,13 @@ def _header(campaign: Campaign, db_name: str, summary: dict[str, dict]) -> list[
     return [f"# Push campaign report: {campaign.name}", "",
             f"- campaign file: `{campaign.file}`",
             f"- file hash (sha256): `{campaign.file_hash}`",
-            f"- code version: `{campaign.code_version}`",
+            f"- code version: `{campaign.code_version}`, backend: {campaign.backend}",
+            "- parameters: the resolved tree is stored in the database (`SELECT params FROM campaign`); "
+            "`biped params --campaign FILE` prints it for the file",
             f"- database: `{db_name}` (only pushes with valid = 1 count)", "",
             "## Pushes", "",
-            "| mode | valid | invalid |", "|---|---:|---:|",
-            *[f"| {m} | {s['pushes']} | {s['invalid']} |" for m, s in summary.items()], ""]
+            "| mode | valid | invalid | falls while walking, before the push (retried) |", "|---|---:|---:|---:|",
+            *[f"| {m} | {s['pushes']} | {s['invalid']} | {s['walking_falls']} |" for m, s in summary.items()], ""]
 
 
 def _fall_probability(summary: dict[str, dict]) -> list[str]:

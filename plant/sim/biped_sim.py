@@ -103,36 +103,13 @@ from dataclasses import dataclass
 import dartpy as dart
 import numpy as np
 
-from interfaces.robot import CONTROL_DT, JOINT_NAMES, N_JOINTS
+from interfaces.robot import JOINT_NAMES, N_JOINTS
 from model.robot import load_urdf_text, sole_geometry
+from plant.sim.config import SimConfig
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 SOLE_CORNERS = sole_geometry()[1]  # left foot frame, m
 N_ROOT = 6  # FreeJoint dofs
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Simulation parameters (SI units); see the module docstring."""
-
-    physics_dt: float = 0.001
-    control_dt: float = CONTROL_DT
-    friction: float = 1.0
-    kp: float = 80.0
-    kd: float = 1.5
-    torque_limit: float = 8.4
-    joint_damping: float = 0.5
-    latency_ticks: int = 1
-    backlash: float = 0.0
-    torque_noise: float = 0.05
-    joint_pos_noise: float = 0.001
-    joint_vel_noise: float = 0.02
-    gyro_noise: float = 0.01
-    acc_noise: float = 0.05
-    orientation_noise: float = 0.005
-    fall_tilt: float = np.deg2rad(45.0)
-    fall_height_fraction: float = 0.6
-    max_speed: float = 100.0
 
 
 @dataclass(frozen=True)

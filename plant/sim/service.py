@@ -1,17 +1,11 @@
-"""The `plant` service for simulation: BipedSim on the bus.
+"""The `plant` service for simulation: BipedSim as a ``plant.interface.Plant`` on the bus.
 
-Publishes SensorFrame every control tick and GroundTruth (evaluation only) on
-its own key; applies JointTargets, Push and Reset; publishes FallEvent once per
-episode. Ticks are monotonic over resets; ``t = tick * control_dt``.
-
-lockstep  after SensorFrame(k) the physics waits for JointTargets(k); if none
-          arrives within ``RESEND_S`` (a service still starting), SensorFrame(k)
-          is re-sent, and the other services replay their outputs of tick k.
-realtime  a wall-clock timer steps every control_dt with the latest targets;
-          a tick without fresh targets is a deadline miss.
+``SimPlant`` turns BipedSim into messages (no I/O of its own); ``plant.shell.serve_plant``
+does the bus and the timing (lockstep or real time).
 
 Parameters (environment): BIPED_SEED (seed of episode 0, default 0),
-BIPED_SIM_CONFIG (JSON object of SimConfig overrides, e.g. '{"latency_ticks": 2}').
+the ``sim`` section of BIPED_PARAMS (SimConfig, e.g. '{"sim": {"latency_ticks": 2}}';
+services/runtime/params.py).
 """
 
 from __future__ import annotations
@@ -21,18 +15,17 @@ import os
 
 import numpy as np
 
-from interfaces import FallEvent, GroundTruth, JointTargets, Push, Reset, SensorFrame, keys
-from plant.sim.biped_sim import BipedSim, SimConfig, standing_pose
-from services.runtime import RuntimeConfig, Service
-from services.runtime.params import params_from_env
+from interfaces import FallEvent, GroundTruth, Push, SensorFrame
+from plant.sim.biped_sim import BipedSim, standing_pose
+from plant.sim.config import SimConfig
+from plant.shell import serve_plant
+from services.runtime import RuntimeConfig
+from services.runtime.params import section_from_env
 
 log = logging.getLogger("biped.plant")
-RESEND_S = 0.5
-
-
 
 class SimPlant:
-    """Glue between BipedSim and the bus messages (no I/O of its own)."""
+    """BipedSim as a Plant (plant/interface.py): the bus messages of the simulation, no I/O of its own."""
 
     def __init__(self, config: SimConfig, seed: int) -> None:
         self.config = config
@@ -95,6 +88,9 @@ class SimPlant:
             self._pending_pushes.clear()
         return event
 
+    def idle_targets(self) -> np.ndarray:
+        return standing_pose()
+
     def sensor_frame(self) -> SensorFrame:
         r = self.sim.sense()
         return SensorFrame(tick=self.tick, t=self.t, episode=self.episode, joint_pos=r.joint_pos.tolist(),
@@ -112,52 +108,4 @@ class SimPlant:
 
 
 def serve(config: RuntimeConfig) -> None:
-    plant = SimPlant(params_from_env(SimConfig, "BIPED_SIM_CONFIG"), int(os.environ.get("BIPED_SEED", "0")))
-    svc = Service("plant", config=config)
-    robot = svc.robot
-    pub_sensors, pub_truth, pub_fall = (svc.publisher(k(robot)) for k in (keys.sensors, keys.truth, keys.fall))
-    svc.on(keys.reset(robot), Reset, lambda m: plant.request_reset(m.seed))
-    svc.on(keys.push(robot), Push, plant.request_push)
-    frame = plant.sensor_frame()
-
-    def publish_tick() -> None:
-        nonlocal frame
-        frame = plant.sensor_frame()
-        pub_truth.put(plant.ground_truth())
-        pub_sensors.put(frame)
-
-    def step(targets: np.ndarray) -> None:
-        event = plant.advance(targets)
-        if event is not None:
-            log.info("fall: %s (%s)", event.reason, event.detail)
-            pub_fall.put(event)
-        publish_tick()
-
-    if config.timing == "lockstep":
-        progress = {"tick": -1}
-
-        def on_targets(tick: int, msgs: dict) -> None:
-            if tick == plant.tick:
-                step(np.asarray(msgs["targets"].positions))
-
-        def resend_if_stalled() -> None:
-            if progress["tick"] == plant.tick:
-                pub_sensors.put(frame)
-            progress["tick"] = plant.tick
-
-        svc.on_tick({"targets": (keys.joint_targets(robot), JointTargets)}, on_targets, trigger="targets")
-        svc.every(RESEND_S, resend_if_stalled)
-    else:
-        latest: dict[str, JointTargets] = {}
-        svc.on(keys.joint_targets(robot), JointTargets, lambda m: latest.__setitem__("targets", m))
-
-        def realtime_tick() -> None:
-            msg = latest.get("targets")
-            if msg is None or msg.tick != plant.tick:
-                svc.deadline_misses += 1
-            targets = np.asarray(msg.positions) if msg is not None else standing_pose()
-            step(targets)
-
-        svc.every(plant.dt, realtime_tick)
-    publish_tick()
-    svc.run()
+    serve_plant(SimPlant(section_from_env("sim", SimConfig), int(os.environ.get("BIPED_SEED", "0"))), config)

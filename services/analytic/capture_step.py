@@ -63,8 +63,9 @@ min_step_time       s      0.25   step_time limits (swing must fit; no stalling)
 max_step_time       s      0.70
 law                 --     kinem. "kinematic" (``kinematic_step``, the robot
                                   default) or "lipm" (``capture_step`` alone)
-com_offset_x        m      0.017  CoM rest point ahead of the foot frame
-                                  (kinematic law; calibrated: ~no drift in place)
+com_offset_x        m      0.034  CoM rest point ahead of the foot frame
+                                  (calibrated on the simulated robot: in place
+                                  it steps ~2 mm forward per step)
 com_offset_y        m      0.0    lateral one, towards the swing side
 exchange_lag        s      0.08   estimator exchange after the CPG's (kinematic)
 sagittal_gain       --     0.5    footstep gain on the momentum step deviation
@@ -145,11 +146,13 @@ and replaces the sagittal footstep and its early-step timing; see its docstring.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Literal
 
+import msgspec
 import numpy as np
 
+from interfaces.params import Params
 from model import lipm
 from model.lipm import (
     capture_point,
@@ -165,8 +168,7 @@ from model.robot import FOOT_SEPARATION
 Side = Literal["left", "right"]
 
 
-@dataclass(frozen=True)
-class CaptureStepParams:
+class CaptureStepParams(Params):
     """Controller parameters; see the module docstring table for units."""
 
     C: float = 21.8
@@ -181,8 +183,8 @@ class CaptureStepParams:
     max_zmp_y: float = 0.03
     min_step_time: float = 0.25
     max_step_time: float = 0.70
-    law: str = "kinematic"
-    com_offset_x: float = 0.017
+    law: Literal["kinematic", "lipm"] = "kinematic"
+    com_offset_x: float = 0.034
     com_offset_y: float = 0.0
     exchange_lag: float = 0.08
     sagittal_gain: float = 0.5
@@ -391,7 +393,7 @@ def kinematic_step(inp: CaptureStepInput, params: CaptureStepParams = CaptureSte
     Lateral: the nominal step width (foot_separation + |S~_y| on the side of
     motion). The ZMP outputs are 0 (the CPG does not realize them).
     """
-    p = replace(params, max_step_x=params.kinematic_max_step_x, min_step_time=params.kinematic_min_step_time)
+    p = msgspec.structs.replace(params, max_step_x=params.kinematic_max_step_x, min_step_time=params.kinematic_min_step_time)
     w = p.omega
     lateral = capture_step(inp, p)  # lateral timing and width (and the sagittal limits) from the LIPM law
     sx = float(np.clip(inp.step_x, -p.max_step_x, p.max_step_x))

@@ -1,8 +1,8 @@
 """The `analytic` service: StateEstimate + WalkCommand -> FootstepPlan, every tick.
 
 The capture-step controller (capture_step.py) in closed form on the CoM state
-relative to the support foot. Parameters: BIPED_CAPTURE_STEP (JSON object of
-CaptureStepParams overrides). See README.md.
+relative to the support foot. Parameters: the ``capture_step`` section of BIPED_PARAMS
+(CaptureStepParams; services/runtime/params.py). See README.md.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 from interfaces import FootstepPlan, StateEstimate, WalkCommand, keys
 from services.analytic.capture_step import CaptureStepInput, CaptureStepParams, plan_step
 from services.runtime import RuntimeConfig, Service
-from services.runtime.params import params_from_env
+from services.runtime.params import section_from_env
 
 
 def plan_for(est: StateEstimate, command: WalkCommand, params: CaptureStepParams) -> FootstepPlan:
@@ -26,7 +26,7 @@ def plan_for(est: StateEstimate, command: WalkCommand, params: CaptureStepParams
 
 
 def serve(config: RuntimeConfig) -> None:
-    params = params_from_env(CaptureStepParams, "BIPED_CAPTURE_STEP")
+    params = section_from_env("capture_step", CaptureStepParams)
     svc = Service("analytic", config=config)
     robot = svc.robot
     out = svc.publisher(keys.footstep(robot))

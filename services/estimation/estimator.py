@@ -113,10 +113,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import dartpy as dart
 import numpy as np
 
+from interfaces.params import Params
 from interfaces.robot import N_JOINTS
 from model.robot import load_urdf_text, sole_geometry
 
@@ -127,18 +129,17 @@ GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s^2, world
 EYE3 = np.eye(3)
 
 
-@dataclass(frozen=True)
-class EstimatorParams:
+class EstimatorParams(Params):
     """Estimator parameters (SI units); see the module docstring."""
 
-    attitude_source: str = "quaternion"
+    attitude_source: Literal["quaternion", "accelerometer"] = "quaternion"
     attitude_tau: float = 0.1
     acc_tau: float = 1.0
     exchange_height: float = 0.003
     min_step_time: float = 0.15
     trunk_vel_tau: float = 0.2
     rel_vel_tau: float = 0.02
-    initial_support: str = "left"
+    initial_support: Literal["left", "right"] = "left"
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from interfaces import SensorFrame, StateEstimate, StepEvent, WalkCommand, keys
 from services.estimation.estimator import Estimator, EstimatorParams
 from interfaces.robot import CONTROL_DT
 from services.runtime import RuntimeConfig, Service
-from services.runtime.params import params_from_env
+from services.runtime.params import section_from_env
 
 
 
@@ -48,7 +48,7 @@ class EstimationNode:
 
 
 def serve(config: RuntimeConfig) -> None:
-    node = EstimationNode(params_from_env(EstimatorParams, "BIPED_ESTIMATOR"))
+    node = EstimationNode(section_from_env("estimator", EstimatorParams))
     svc = Service("estimation", config=config)
     robot = svc.robot
     pub_state, pub_step = svc.publisher(keys.state(robot)), svc.publisher(keys.step(robot))

@@ -8,7 +8,9 @@ import sys
 from pathlib import Path
 
 from services.learning.learner import WalkLearner
-from services.learning.service import model_dir, params_from_env
+from services.learning.learner import LearnerParams
+from services.learning.service import model_dir
+from services.runtime.params import section_from_env
 from services.learning.store import ModelStore, ModelStoreError
 
 
@@ -48,7 +50,7 @@ def main(args: argparse.Namespace) -> int:
             loaded = store.load(args.src)
             if loaded is None:
                 raise ModelStoreError(f"{args.src}: not a model folder")
-            learner = WalkLearner(params_from_env())
+            learner = WalkLearner(section_from_env("learner", LearnerParams))
             learner.restore(*loaded)
             print(f"imported {args.src} -> {store.save(learner)}")
     except ModelStoreError as exc:

@@ -42,21 +42,17 @@ Lean dead zone (``lean_deadband``, default 0): G = dz(xi_E - xi_ref) - (S_E - S~
 with dz(e) = sign(e) max(|e| - lean_deadband, 0). On this robot the stiff legs and
 the CPG carry the CoM at the rate of the steps (``kinematic_step``), so after a
 capture step has braked the body it walks on in short, slow steps with the trunk
-a little behind its usual angle. With the full lean term the two cancel
-(measured on fig5.toml, trunk source: lean -2.5 cm, step -2.5 cm, G ~ 0), and the
-learner sees nothing to correct in those short steps; but it is the step size
-that brings the kinematic gait back up to speed. With a dead zone about twice
-the lean's spread on quiet steps (std 1.1-1.8 cm), a small lean leaves G to the
-step-size term (G ~ +2.5 cm there: longer), while a push (lean 5-10 cm) still
-drives it.
+a little behind its usual angle. With the full lean term the two cancel (G ~ 0),
+and the learner sees nothing to correct in those short steps; but it is the step
+size that brings the kinematic gait back up to speed. With a dead zone about twice
+the lean's spread on quiet steps, a small lean leaves G to the step-size term,
+while a push still drives it (measurements: docs/experiments/learning.md, "The
+Fig. 5 learner").
 
 Quiet steps: the update rule W += eta G holds whatever W is where G ~ 0, so a
 correction learned on pushed states and generalised by the broad receptive
-fields to quiet ones would stay there (measured: with the analytic controller
-the sagittal offset saturated and quiet walking fell on 7 of 10 seeds:
-``biped bench learn-probe --mode learned --impulse 4.0 --seeds 10 --quiet 30
---frozen --params '{"eta": 0.15, "dimensions": ["sagittal"], "gradient":
-{"quiet_band": 0.0}}'``). On a
+fields to quiet ones would stay there (with the analytic controller the sagittal
+offset saturated and quiet walking fell: docs/experiments/learning.md). On a
 step with |G| < quiet_band the target is therefore -W(x_i) (W relaxes to zero
 where nothing happens), as for the timing below.
 
@@ -83,7 +79,12 @@ Units: angles rad, rates rad/s, lengths m, time s. Defaults in GradientParams.
 from __future__ import annotations
 
 import math
+from typing import Annotated
+
+import msgspec
 from dataclasses import dataclass
+
+from interfaces.params import Fraction, NonNegative, Params, Positive
 
 from model import lipm, pendulum_cart
 from model.robot import FOOT_SEPARATION
@@ -93,22 +94,23 @@ from model.robot import FOOT_SEPARATION
 REFERENCE_STEPS = 5
 
 
-@dataclass(frozen=True)
-class GradientParams:
-    h: float = 0.45  # m, CoM height of the pendulum -> LIPM mapping
-    g: float = 9.81  # m/s^2
-    theta_clip: float = 0.25  # rad
-    max_step: float = 0.15  # m, |G| limit (about the largest step correction a push needs)
-    max_dt: float = 0.12  # s, |G_T| limit
-    foot_separation: float = FOOT_SEPARATION  # m, nominal lateral step in place (URDF)
-    ref_rate: float = 0.05  # 1/step, running-mean rate of xi_ref
-    ref_gate: float = 0.02  # m, steps with |xi_E - xi_ref| above this are "pushed": no reference update;
+class GradientParams(Params):
+    """The gradient's parameters (units in the comments)."""
+
+    h: Positive = 0.45  # m, CoM height of the pendulum -> LIPM mapping
+    g: Positive = 9.81  # m/s^2
+    theta_clip: Positive = 0.25  # rad
+    max_step: Positive = 0.15  # m, |G| limit (about the largest step correction a push needs)
+    max_dt: Positive = 0.12  # s, |G_T| limit
+    foot_separation: Positive = FOOT_SEPARATION  # m, nominal lateral step in place (URDF)
+    ref_rate: Fraction = 0.05  # 1/step, running-mean rate of xi_ref
+    ref_gate: NonNegative = 0.02  # m, steps with |xi_E - xi_ref| above this are "pushed": no reference update;
     # steps with |S_E - S~| above it do not walk the command (start-up ramp, capture steps): none either
-    timing_gain: float = 1.5  # s/m, k_T
-    timing_deadband: float = 0.02  # m
-    quiet_band: float = 0.02  # m, steps with |G| below this are "quiet": W relaxes to zero there (G_i = -W(x_i))
+    timing_gain: NonNegative = 1.5  # s/m, k_T
+    timing_deadband: NonNegative = 0.02  # m
+    quiet_band: NonNegative = 0.02  # m, steps with |G| below this are "quiet": W relaxes to zero there (G_i = -W(x_i))
     timing_direction: bool = False  # sooner only where sooner lowers |G|, later elsewhere (timing_sign)
-    lean_deadband: float = 0.0  # m, dead zone of the lean term xi_E - xi_ref (see "Lean dead zone")
+    lean_deadband: Annotated[float, msgspec.Meta(ge=0.0, le=0.15)] = 0.0  # m, dead zone of the lean term xi_E - xi_ref
 
     @property
     def C(self) -> float:

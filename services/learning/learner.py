@@ -29,35 +29,14 @@ angle of the CoM over the support foot (``"com"``: atan(x/z), rate v/z, so
 h theta + (h/omega) theta_dot is about the capture point). Outputs are clipped
 to ``max_step_offset`` (m) and ``max_time_offset`` (s).
 
-Defaults (measured with ``biped bench learn-probe``, the Fig. 6 experiment on
-this robot: learned_only from scratch, repeated 2 N s pushes from behind):
-``theta_source = "com"`` -- the trunk pitch oscillates by about +-0.1 rad,
-+-1 rad/s within every quiet step, so a push hardly stands out in it, while the
-CoM state is the capture point itself; no phase input -- the catching reaction
-is a function of the CoM state alone (a capture-point feedback dS_x ~ xi with
-earlier steps survives these pushes), and without the phase one push teaches
-the reaction for every phase instead of only the one it came in; eta = 0.5
-with G and the offsets clipped at 0.15 m, so that the few steps between a push
-and the fall (the falling step itself ends in no step event and teaches
-nothing) move W by a step correction of the size a push needs (0.05 - 0.15 m;
-at eta 0.15 and 0.08 m one update moved W by at most 0.012 m, and the robot
-fell on nearly every push); the Fig. 6 campaign sets eta 0.8 (20 seeds:
-median 1 instead of 2 falls before the first survived push, 24.5 % instead of
-19.7 % falls on the later pushes).
-Alongside the analytic controller (``learned``, ``bench learn-probe --mode
-learned --seeds 10``, 100 pushes each): eta 0.4 made things worse (56 % falls
-vs 39 % analytic at 4 N s), eta 0.15 is neutral with these defaults (38 %);
-with the trunk angle and the step phase (``theta_source = "trunk"``,
-``use_phase``, what the Fig. 4 and Fig. 5 campaigns set in their [learning]
-table) 35 % at 4.0 N s and 48 % at 4.5 N s (com source 56 %, trunk without
-phase 55 %, analytic 58 %), 0 % at 3.0 N s with 0/10 falls in 30 s unpushed;
-these with the models swapped 1 tick after the exchange; at the default
-``update_latency`` (3 ticks, what the service takes in real time) 58 % at
-4.5 N s, the same as analytic.
-The phase input lets the model tell the pushes the analytic controller
-survives least, those in the first 0.2 s after a support exchange (``bench
-push_sweep`` ``survival_by_step_time``), from later ones. See gradient.py for the
-quiet-step relaxation without which the sagittal learner broke quiet walking.
+Defaults: ``theta_source = "com"`` (the trunk pitch oscillates within every
+quiet step, so a push hardly stands out in it; the CoM state is the capture point
+itself); no phase input (one push then teaches the reaction for every phase);
+eta 0.5 with G and the offsets clipped at 0.15 m, so that the few steps between a
+push and a fall move W by a step correction of the size a push needs. The
+measurements behind them, and the inputs the Fig. 4/5 campaigns set instead
+(trunk angle and step phase), are in docs/experiments/learning.md. See
+gradient.py for the quiet-step relaxation.
 This module is pure (numpy in, numpy out); the service runs ``WalkLearner``
 off the control path and queries copies of its models.
 """
@@ -65,37 +44,43 @@ off the control path and queries copies of its models.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass
+from typing import Annotated, Literal
 
+import msgspec
 import numpy as np
+
+from interfaces.params import NonNegative, Params, Positive
 
 from services.learning import gradient as G
 from services.learning.lwpr import LWPR
 
-DIMENSIONS: tuple[str, ...] = ("sagittal", "lateral", "timing")
+Dimension = Literal["sagittal", "lateral", "timing"]
+DIMENSIONS: tuple[Dimension, ...] = ("sagittal", "lateral", "timing")
 
 
-@dataclass(frozen=True)
-class LearnerParams:
-    eta: float = 0.5  # learning rate of the update rule (1: W moves by G per step)
-    dimensions: tuple[str, ...] = DIMENSIONS  # which instances learn (the others stay zero)
-    theta_source: str = "com"  # "trunk" | "com"
+class LearnerParams(Params):
+    """The learner's parameters (units in the comments)."""
+
+    eta: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] = 0.5  # learning rate of the update rule (1: W moves by G per step)
+    dimensions: tuple[Dimension, ...] = DIMENSIONS  # which instances learn (the others stay zero)
+    theta_source: Literal["trunk", "com"] = "com"
     use_phase: bool = False  # step phase as a further input
     capture_input: bool = False  # the estimated CoM capture point over the support foot as a further input
-    capture_norm: float = 0.1  # m
-    nominal_step_time: float = 0.45  # s, normalises the step phase
-    theta_norm: float = 0.1  # rad
-    rate_norm: float = 1.0  # rad/s
-    step_norm: float = 0.1  # m
-    init_D: float = 1.0  # LWPR initial distance metric on normalised inputs (broad fields)
-    init_alpha: float = 50.0
-    w_gen: float = 0.2
-    max_rfs: int = 300
-    max_step_offset: float = 0.15  # m, |dS_x|, |dS_y| limit
-    max_time_offset: float = 0.12  # s, |dT| limit
-    max_samples: int = 120  # per step (ticks); older samples of a long step are thinned
-    update_latency: float = 0.03  # s from a step's exchange until its update is queried (lockstep; service.py)
-    gradient: G.GradientParams = field(default_factory=G.GradientParams)
+    capture_norm: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.1  # m
+    nominal_step_time: Positive = 0.45  # s, normalises the step phase
+    theta_norm: Positive = 0.1  # rad
+    rate_norm: Positive = 1.0  # rad/s
+    step_norm: Positive = 0.1  # m
+    init_D: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] = 1.0  # LWPR initial distance metric on normalised inputs (broad fields)
+    init_alpha: Positive = 50.0
+    w_gen: Positive = 0.2
+    max_rfs: Annotated[int, msgspec.Meta(ge=1)] = 300
+    max_step_offset: NonNegative = 0.15  # m, |dS_x|, |dS_y| limit
+    max_time_offset: NonNegative = 0.12  # s, |dT| limit
+    max_samples: Annotated[int, msgspec.Meta(ge=1)] = 120  # per step (ticks); older samples of a long step are thinned
+    update_latency: NonNegative = 0.03  # s from a step's exchange until its update is queried (lockstep; service.py)
+    gradient: G.GradientParams = msgspec.field(default_factory=G.GradientParams)
 
 
 @dataclass(frozen=True)
@@ -122,26 +107,6 @@ def features(pitch: float, pitch_rate: float, roll: float, roll_rate: float, sup
     outward = 1.0 if support == "right" else -1.0
     return Sample(pitch, pitch_rate, outward * roll, outward * roll_rate, command[0], command[1],
                   time_in_step / params.nominal_step_time, outward, capture[0], outward * capture[1])
-
-
-def learner_params(overrides: dict) -> LearnerParams:
-    """LearnerParams with the fields of ``overrides`` replaced (``gradient`` a nested object of GradientParams
-    fields); unknown fields or dimensions are a ValueError."""
-    over = dict(overrides)
-    unknown = set(over) - {f.name for f in fields(LearnerParams)}
-    if unknown:
-        raise ValueError(f"learning parameters: unknown fields {sorted(unknown)}")
-    if "dimensions" in over:
-        over["dimensions"] = tuple(over["dimensions"])
-        bad = set(over["dimensions"]) - set(DIMENSIONS)
-        if bad:
-            raise ValueError(f"learning dimensions: unknown {sorted(bad)}; known {DIMENSIONS}")
-    if "gradient" in over:
-        unknown = set(over["gradient"]) - {f.name for f in fields(G.GradientParams)}
-        if unknown:
-            raise ValueError(f"learning parameters: unknown gradient fields {sorted(unknown)}")
-        over["gradient"] = G.GradientParams(**over["gradient"])
-    return LearnerParams(**over)
 
 
 def update_delay_ticks(p: LearnerParams, control_dt: float) -> int:
@@ -230,7 +195,7 @@ class WalkLearner:
 
     def state(self) -> dict:
         """Everything but the models, for the saved meta file."""
-        return {"params": asdict(self.params), "xi_ref": dict(self.xi_ref), "n_reference": dict(self.n_reference),
+        return {"params": msgspec.to_builtins(self.params), "xi_ref": dict(self.xi_ref), "n_reference": dict(self.n_reference),
                 "n_steps": self.n_steps, "n_updates": self.n_updates}
 
     def restore(self, state: dict, models: dict[str, LWPR]) -> None:

@@ -14,17 +14,15 @@ models are loaded (a full-step update takes ~16 ms of CPU). At start the
 current saved version is loaded, so a crash loses at most the step being
 learned.
 
-Parameters (environment): BIPED_LEARNING_DIR (model folder root, default
-runs/models; the robot's models in <dir>/<robot>), BIPED_LEARNING_ETA,
-BIPED_LEARNING_DIMENSIONS (comma list of sagittal,lateral,timing),
-BIPED_LEARNING (JSON object of further LearnerParams overrides).
+Parameters: the ``learner`` section of BIPED_PARAMS (LearnerParams;
+services/runtime/params.py); BIPED_LEARNING_DIR (model folder root, default
+runs/models; the robot's models in <dir>/<robot>).
 """
 
 from __future__ import annotations
 
 import bisect
 import collections
-import json
 import logging
 import multiprocessing as mp
 import os
@@ -37,22 +35,13 @@ from interfaces import LEARNING_MODES, FallEvent, LearnedOffsets, StateEstimate,
 from model import lipm
 from services.learning import gradient as G
 from interfaces.robot import CONTROL_DT
-from services.learning.learner import (LearnerParams, Sample, WalkLearner, com_angles, features, learner_params,
+from services.learning.learner import (LearnerParams, Sample, WalkLearner, com_angles, features,
                                       query, update_delay_ticks)
 from services.learning.store import ModelStore, ModelStoreError
 from services.runtime import RuntimeConfig, Service
+from services.runtime.params import section_from_env
 
 log = logging.getLogger("biped.learning")
-
-
-def params_from_env(env=os.environ) -> LearnerParams:
-    """LearnerParams from BIPED_LEARNING (JSON), BIPED_LEARNING_ETA and BIPED_LEARNING_DIMENSIONS."""
-    overrides = json.loads(env.get("BIPED_LEARNING", "") or "{}")
-    if "BIPED_LEARNING_ETA" in env:
-        overrides["eta"] = float(env["BIPED_LEARNING_ETA"])
-    if "BIPED_LEARNING_DIMENSIONS" in env:
-        overrides["dimensions"] = [d for d in env["BIPED_LEARNING_DIMENSIONS"].split(",") if d]
-    return learner_params(overrides)
 
 
 def model_dir(robot: str) -> Path:
@@ -105,8 +94,8 @@ class LearningNode:
     Model swaps: every submitted update (``expect``) is swapped in when its models
     are delivered (``deliver``, from any thread). With ``lockstep`` the swap
     happens exactly at the update's due tick, waiting for the delivery if needed,
-    so a lockstep run does not depend on how fast the worker is (DESIGN.md section
-    5); otherwise as soon as the models arrive."""
+    so a lockstep run does not depend on how fast the worker is
+    (services/runtime/tickjoin.py); otherwise as soon as the models arrive."""
 
     def __init__(self, params: LearnerParams, models: dict, n_updates: int = 0, lockstep: bool = True,
                  wait_timeout: float = 10.0) -> None:
@@ -232,7 +221,7 @@ class LearningNode:
 
 
 def serve(config: RuntimeConfig) -> None:
-    params = params_from_env()
+    params = section_from_env("learner", LearnerParams)
     store = ModelStore(model_dir(config.robot))
     learner = WalkLearner(params)  # only to load the saved version; the worker process owns the learning copy
     if store.restore_into(learner):

@@ -75,8 +75,8 @@ step_freq       2.2       steps/s     nominal; freq_min 1.2, freq_max 4.0 bound
 extension       0.04      1           standing leg shortening (knee 0.57 rad)
 hip_width       0.11      m           nominal lateral ankle distance (URDF)
 sway            0.02      rad         leg-roll amplitude; sway_lead 0.3 rad
-lift            0.085     1           swing-leg shortening peak; open loop in
-                                      the sim, 0.095 fell on 3/3 seeds
+lift            0.085     1           swing-leg shortening peak (larger lifts
+                                      fell open loop in the sim)
 double_support  0.2       1           fraction of each step on both feet
 lean_pitch      0.05      rad         forward lean: halves the open-loop
                                       forward drift of stepping in place
@@ -104,9 +104,7 @@ tilt_deadband   0.03      rad         error ignored; 0 let quiet walking fall
                                       before the slow reference)
 tilt_max        0.35      rad         clip of the compensated tilt error
 tilt_fade       0.03      s           time constant of the support-leg fade
-                                      (without deadband and reference:
-                                      0.3 s: 3.5 N s pushes 65 % survived,
-                                      0.07 s: 95 %, 0.02-0.04 s: 100 %)
+                                      (docs/experiments/motion.md)
 carry_urgency   False     --          read by the motion service (modes.py),
                                       not the CPG: an "exchange now" plan of
                                       the old support also starts the new step
@@ -116,16 +114,14 @@ carry_urgency   False     --          read by the motion service (modes.py),
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from interfaces.params import Params
 from model.robot import FOOT_SEPARATION, SEGMENT, joint_limits
 from services.motion.leg_ik import joints_from_leg, leg_from_ankle
 
 
-@dataclass(frozen=True)
-class CPGParams:
+class CPGParams(Params):
     """Gait parameters (SI units, angles in rad, frequencies in steps/s)."""
 
     step_freq: float = 2.2

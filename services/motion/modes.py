@@ -1,4 +1,4 @@
-"""What the CPG is asked to do in each controller mode (DESIGN.md section 1).
+"""What the CPG is asked to do in each controller mode (interfaces.control.MODE_CONTROLLERS).
 
 =============  ==============================================  =====================
 mode           footstep (swing foot rel. to support foot)      step timing
@@ -24,19 +24,19 @@ at once (timing 0: the CPG's top rate) until the estimator catches up.
 
 from __future__ import annotations
 
-from interfaces import FootstepPlan, LearnedOffsets, WalkCommand
+from interfaces import FootstepPlan, LearnedOffsets, WalkCommand, mode_uses
 
-MODE_INPUTS: dict[str, tuple[str, ...]] = {
-    "open_loop": (),
-    "analytic": ("plan", "state"),
-    "learned": ("plan", "offsets", "state"),
-    "learned_only": ("offsets",),
-}
+
+def mode_inputs(mode: str) -> tuple[str, ...]:
+    """The messages the motion service waits for each tick in ``mode``, besides the SensorFrame:
+    "plan" and "state" (the attitude) from the analytic modes, "offsets" from the learning ones."""
+    return (*(("plan",) if mode_uses(mode, "analytic") else ()), *(("offsets",) if mode_uses(mode, "learning") else ()),
+            *(("state",) if mode_uses(mode, "analytic") else ()))
 
 
 def uses_attitude(mode: str) -> bool:
-    """Whether the CPG compensates the measured trunk tilt in this mode."""
-    return "state" in MODE_INPUTS[mode]
+    """Whether the CPG compensates the measured trunk tilt in this mode (the analytic ones)."""
+    return mode_uses(mode, "analytic")
 
 
 def commanded_footstep(command: WalkCommand, support: str, separation: float) -> tuple[float, float, float]:
@@ -59,13 +59,13 @@ def footstep_and_timing(
     mode = command.mode
     base = commanded_footstep(command, support, separation)
     timing: float | None = None
-    if mode in ("analytic", "learned") and plan is not None:
+    if mode_uses(mode, "analytic") and plan is not None:
         if plan.support == support:
             base = (plan.footstep[0], plan.footstep[1], plan.footstep[2])
             timing = plan.time_remaining
         elif carry_urgency and plan.time_remaining == 0.0:
             timing = 0.0
-    if mode in ("learned", "learned_only") and offsets is not None:
+    if mode_uses(mode, "learning") and offsets is not None:
         base = (base[0] + offsets.d_step[0], base[1] + offsets.d_step[1], base[2])
         if offsets.d_time != 0.0:
             timing = max(0.0, (nominal_remaining if timing is None else timing) + offsets.d_time)

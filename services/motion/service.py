@@ -1,12 +1,12 @@
 """The `motion` service: the CPG driven by the controllers, one JointTargets per tick.
 
 Inputs per tick k (lockstep join; which are required depends on the mode, see
-modes.MODE_INPUTS): SensorFrame (the clock, always), FootstepPlan (analytic),
+modes.mode_inputs): SensorFrame (the clock, always), FootstepPlan (analytic),
 StateEstimate (trunk attitude for the tilt compensation, analytic and learned),
 LearnedOffsets (learning). Latched: WalkCommand. A new SensorFrame episode
 (after a Reset) restarts the CPG with its start-up ramp.
 
-Parameters (environment): BIPED_CPG (JSON object of CPGParams overrides).
+Parameters: the ``cpg`` section of BIPED_PARAMS (CPGParams; services/runtime/params.py).
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ import numpy as np
 from interfaces import FootstepPlan, JointTargets, LearnedOffsets, SensorFrame, StateEstimate, WalkCommand, keys
 from services.motion.cpg import CPG, CPGParams
 from interfaces.robot import CONTROL_DT
-from services.motion.modes import MODE_INPUTS, footstep_and_timing, uses_attitude
+from services.motion.modes import footstep_and_timing, mode_inputs, uses_attitude
 from services.runtime import RuntimeConfig, Service
-from services.runtime.params import params_from_env
+from services.runtime.params import section_from_env
 
 
 class MotionNode:
@@ -49,7 +49,7 @@ class MotionNode:
 
 
 def serve(config: RuntimeConfig) -> None:
-    node = MotionNode(params_from_env(CPGParams, "BIPED_CPG"))
+    node = MotionNode(section_from_env("cpg", CPGParams))
     svc = Service("motion", config=config)
     robot = svc.robot
     out = svc.publisher(keys.joint_targets(robot))
@@ -64,7 +64,7 @@ def serve(config: RuntimeConfig) -> None:
 
     def on_command(cmd: WalkCommand) -> None:
         latched["command"] = cmd
-        join.set_required(["sensors", *MODE_INPUTS[cmd.mode]])
+        join.set_required(["sensors", *mode_inputs(cmd.mode)])
 
     svc.on(keys.command(robot), WalkCommand, on_command)
     svc.run()

@@ -1,21 +1,55 @@
-"""Service parameters: a frozen dataclass of defaults, overridden by a JSON object in an env variable."""
+"""A service's parameters: its section of the parameter tree in ``BIPED_PARAMS``.
+
+``BIPED_PARAMS`` holds the JSON of the tree (``orchestrator.params.StackParams``): one object
+per section, each a partial or full set of that part's Struct fields; what is missing takes the
+default. The orchestrator resolves and stores the full tree and hands it to every service it
+starts; `biped up --params` and docker-compose set the same variable. A section or field that
+does not exist, or a value outside its range, is a ``ParamsError`` naming it.
+"""
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import os
+from collections.abc import Mapping
 from typing import TypeVar
 
-P = TypeVar("P")
+import msgspec
+
+VARIABLE = "BIPED_PARAMS"
+#: the sections of the tree, one per part (orchestrator.params.StackParams has one field each)
+SECTIONS = ("sim", "cpg", "capture_step", "estimator", "learner")
+
+P = TypeVar("P", bound=msgspec.Struct)
 
 
-def params_from_env(cls: type[P], variable: str) -> P:
-    """``cls()`` with the fields named in ``$variable`` (a JSON object) replaced; unknown names are an error."""
-    overrides = json.loads(os.environ.get(variable, "") or "{}")
-    if not isinstance(overrides, dict):
-        raise ValueError(f"{variable}: expected a JSON object, got {type(overrides).__name__}")
-    unknown = set(overrides) - {f.name for f in dataclasses.fields(cls)}
+class ParamsError(ValueError):
+    """Parameters that cannot be used; the message is one line: where: what."""
+
+
+def convert(obj: object, cls: type[P], where: str) -> P:
+    """``obj`` (builtins) as ``cls``, strictly; ParamsError "where.field: reason" otherwise."""
+    try:
+        return msgspec.convert(obj, cls)
+    except msgspec.ValidationError as exc:
+        reason, _, path = str(exc).partition(" - at `$")
+        raise ParamsError(f"{where}{path.rstrip('`')}: {reason}") from None
+
+
+def decode_tree(text: str, where: str = VARIABLE) -> dict:
+    """The JSON text of a (partial) tree as a dict whose keys are known sections."""
+    try:
+        tree = msgspec.json.decode(text or "{}")
+    except msgspec.DecodeError as exc:
+        raise ParamsError(f"{where}: not JSON: {exc}") from None
+    if not isinstance(tree, dict):
+        raise ParamsError(f"{where}: expected a JSON object of sections {SECTIONS}")
+    unknown = sorted(set(tree) - set(SECTIONS))
     if unknown:
-        raise ValueError(f"{variable}: unknown {cls.__name__} fields {sorted(unknown)}")
-    return cls(**overrides)
+        raise ParamsError(f"{where}: unknown sections {unknown}; known {list(SECTIONS)}")
+    return tree
+
+
+def section_from_env(section: str, cls: type[P], env: Mapping[str, str] = os.environ) -> P:
+    """This service's parameters: section ``section`` of ``$BIPED_PARAMS`` as ``cls`` (defaults if absent)."""
+    tree = decode_tree(env.get(VARIABLE, ""))
+    return convert(tree.get(section, {}), cls, f"{VARIABLE}: {section}")

@@ -1,4 +1,4 @@
-"""The tick join of DESIGN.md section 5, as a pure state machine (no I/O).
+"""The lockstep/realtime tick join of the service runtime, as a pure state machine (no I/O).
 
 A handler with several inputs declares them by name, one of them the *trigger*.
 

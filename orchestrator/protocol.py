@@ -1,0 +1,214 @@
+"""The push protocol of a campaign, one implementation for every backend.
+
+Work is split into blocks (``blocks``): a learning mode is one block per repeat (one
+learner learns online through all its pushes, from zero); any other mode's pushes of a
+repeat are split into ``workers`` blocks. ``run_block`` measures a block's pushes in order
+on one ``Backend``:
+
+* a trial starts with a Reset seeded by ``trial_seed`` (a function of the campaign seed and
+  the block, not of which worker runs it when: a re-run measures the same trials);
+* the first push of a trial comes ``walk.startup`` s after the trial's first tick, the next
+  one ``push.settle`` s after a survived push, each plus its planned random ``delay``;
+  the following push is scheduled before the current one is watched, so it reaches the
+  plant in time however far the orchestrator lags behind a fast lockstep plant (the Reset
+  drops it if the current push fells the robot);
+* the outcome: a fall within ``push.window`` s of the push, else survived; a fall ends
+  the trial, the next push gets a new one;
+* a fall before the push's tick (walking) retries the same push in a new trial, at most
+  ``MAX_UNPUSHED_FALLS`` times; after that, and when the backend fails (``StackFailure``:
+  a service died, the stack stalled), the push is stored as invalid;
+* each push is stored at once, exactly once (valid or not).
+
+Lockstep makes a trial a function of its seed and its pushes, so the two backends
+(services on a bus: ``campaign_runner.ServiceBackend``; the in-process chain:
+``inproc.InProcessBackend``) store the same outcomes for the same campaign.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import NamedTuple, Protocol
+
+import numpy as np
+
+from interfaces import LEARNING_MODES, FallEvent, GroundTruth
+from interfaces.robot import CONTROL_DT
+from orchestrator import gait_metrics
+from orchestrator.campaign import Campaign, PlannedPush
+from orchestrator.results import PushResult, ResultStore
+
+log = logging.getLogger("biped.campaign")
+MAX_UNPUSHED_FALLS = 3  # falls before a push is even applied; then the push is invalid
+
+
+class StackFailure(RuntimeError):
+    """A service of the stack died or the stack stalled."""
+
+
+class Backend(Protocol):
+    """A stack the protocol can push: services on a bus or the in-process chain."""
+
+    robot: str
+
+    def prepare(self, mode: str, repeat: int) -> None:
+        """Make the stack serve ``mode`` with the learner of run ``repeat`` (from zero the first time)."""
+
+    def new_trial(self, mode: str, step_size: float, seed: int) -> int:
+        """Command ``mode`` walking at ``step_size`` (m/step), Reset with ``seed``; the new episode's first tick."""
+
+    def push(self, push_id: int, at_tick: int, impulse: float, direction: tuple[float, float], duration: float) -> None:
+        """Schedule a push of ``impulse`` N s over ``duration`` s at plant tick ``at_tick``."""
+
+    def next_event(self) -> GroundTruth | FallEvent:
+        """The next ground truth or fall of the current episode, in plant order; StackFailure if none comes."""
+
+    def phase_at(self, tick: int) -> float | None:
+        """The CPG's gait phase (rad) at a recent tick, if known."""
+
+    def abort(self) -> None:
+        """Give up the current stack after a StackFailure (the next ``prepare`` starts a fresh one)."""
+
+
+def to_ticks(seconds: float) -> int:
+    """A campaign time (s) in control ticks."""
+    return int(round(seconds / CONTROL_DT))
+
+
+class Block(NamedTuple):
+    """Pushes one worker measures in order on one stack; ``part`` numbers the blocks of a (mode, repeat)."""
+
+    part: int
+    pushes: list[PlannedPush]
+
+
+def blocks(pushes: list[PlannedPush], workers: int) -> list[Block]:
+    """Split the pending pushes into work blocks (module docstring). The learning runs, which cannot be
+    split, come first, so that the other workers share the rest meanwhile."""
+    out: list[Block] = []
+    for mode, repeat in dict.fromkeys((p.mode, p.repeat) for p in pushes):
+        mine = [p for p in pushes if (p.mode, p.repeat) == (mode, repeat)]
+        parts = 1 if mode in LEARNING_MODES else workers
+        out.extend(Block(i, chunk) for i, chunk in enumerate(mine[i::parts] for i in range(parts)) if chunk)
+    return sorted(out, key=lambda b: b.pushes[0].mode not in LEARNING_MODES)
+
+
+def trial_seed(c: Campaign, repeat: int, part: int, trial: int) -> int:
+    """The plant seed of a block's ``trial``-th trial (module docstring); every mode gets the same seeds."""
+    return int(np.random.SeedSequence([c.seed, repeat, part, trial]).generate_state(1)[0])
+
+
+def until_fall(truth: list[GroundTruth], fall: FallEvent | None) -> list[GroundTruth]:
+    """The ground truth up to the fall tick: the FallEvent may arrive after later ground truth."""
+    return truth if fall is None else [g for g in truth if g.tick <= fall.tick]
+
+
+def run_block(c: Campaign, block: Block, backend: Backend, store: ResultStore, worker: int = 0,
+              on_result=None) -> None:
+    """Measure the pushes of one block in order on ``backend``, each stored exactly once (valid or not);
+    ``on_result(result)`` sees every stored push."""
+    mode = block.pushes[0].mode
+    trial_id = 0
+    earliest: int | None = None  # None: the next push needs a fresh trial first
+    sent_ahead: tuple[int, int] | None = None  # (push index, tick) of a push already sent to the plant
+    trials = 0
+
+    def record(result: PushResult) -> None:
+        store.write_push(result)
+        if on_result is not None:
+            on_result(result)
+
+    for k, push in enumerate(block.pushes):
+        following = block.pushes[k + 1] if k + 1 < len(block.pushes) else None
+        unpushed_falls = 0
+        while True:
+            try:
+                if earliest is None:
+                    backend.prepare(mode, push.repeat)
+                    seed = trial_seed(c, push.repeat, block.part, trials)
+                    trials += 1
+                    first = backend.new_trial(mode, c.walk.step_size, seed)
+                    trial_id = store.new_trial(worker, backend.robot, mode, seed)
+                    earliest = first + to_ticks(c.walk.startup)
+                    sent_ahead = None  # the reset dropped whatever was pending
+                at_tick = earliest + to_ticks(push.delay)
+                if sent_ahead != (push.index, at_tick):
+                    _send(c, backend, push, at_tick)
+                if following is not None:
+                    ahead = at_tick + to_ticks(c.push.settle) + to_ticks(following.delay)
+                    sent_ahead = (following.index, ahead)
+                    _send(c, backend, following, ahead)
+                window, fall = _watch(c, backend, at_tick)
+            except StackFailure as exc:
+                log.warning("push %s/r%d/%d invalid: %s; restarting the stack", mode, push.repeat, push.index, exc)
+                store.note_failure(trial_id, str(exc))
+                record(invalid(c, push, trial_id))
+                backend.abort()
+                earliest = None
+                break
+            if window is None:  # fell walking, before the push: a new trial, the same push
+                log.warning("%s/r%d/%d: fell before the push (%d of %d allowed)", mode, push.repeat, push.index,
+                            unpushed_falls + 1, MAX_UNPUSHED_FALLS)
+                store.mark_walking_fall(trial_id)
+                earliest = None
+                unpushed_falls += 1
+                if unpushed_falls < MAX_UNPUSHED_FALLS:
+                    continue
+                result = invalid(c, push, trial_id)
+            else:
+                result = measured(c, push, trial_id, at_tick, window, fall, backend.phase_at(at_tick))
+            record(result)
+            earliest = result.at_tick + to_ticks(c.push.settle) if result.valid and not result.fell else None
+            break
+
+
+def _send(c: Campaign, backend: Backend, push: PlannedPush, at_tick: int) -> None:
+    backend.push(push.index, at_tick, push.impulse, tuple(c.push.direction), c.push.duration)
+
+
+def _watch(c: Campaign, backend: Backend, at_tick: int) -> tuple[list[GroundTruth] | None, FallEvent | None]:
+    """The ground truth of the outcome window of the push at ``at_tick`` and its fall, if any;
+    (None, fall) if the robot fell before the push."""
+    end = at_tick + to_ticks(c.push.window)
+    window: list[GroundTruth] = []
+    fall: FallEvent | None = None
+    while True:
+        ev = backend.next_event()
+        if isinstance(ev, FallEvent):
+            if ev.tick < at_tick:
+                return None, ev
+            fall = ev
+        elif ev.tick >= at_tick:
+            window.append(ev)
+            if ev.tick >= end or (fall is not None and ev.tick >= fall.tick):
+                return until_fall(window, fall), fall
+
+
+def measured(c: Campaign, push: PlannedPush, trial_id: int, at_tick: int, window: list[GroundTruth],
+             fall: FallEvent | None, phase: float | None) -> PushResult:
+    """The stored row of a push whose outcome window was watched."""
+    tilt = np.array([np.hypot(g.trunk_rpy[0], g.trunk_rpy[1]) for g in window])
+    sole = np.array([g.sole_heights for g in window])
+    lf, rf = np.array([g.left_foot for g in window]), np.array([g.right_foot for g in window])
+    steps = gait_metrics.find_steps(sole, lf, rf)
+    t = np.array([g.t for g in window]) - window[0].t
+    step_rows = []
+    if c.record_steps:
+        starts = np.concatenate([[0], steps.index[:-1]])
+        for k, (i, i0) in enumerate(zip(steps.index, starts)):
+            step_rows.append(dict(step_index=k + 1, t_after_push=float(t[i]), size_x=float(steps.length[k, 0]),
+                                  size_y=float(steps.length[k, 1]), duration=float(t[i] - t[i0]),
+                                  commanded_x=c.walk.step_size, theta_pitch_e=float(window[i].trunk_rpy[1]),
+                                  theta_roll_e=float(window[i].trunk_rpy[0])))
+    return PushResult(
+        mode=push.mode, repeat=push.repeat, push_index=push.index, trial_id=trial_id, impulse=push.impulse,
+        direction=tuple(c.push.direction), duration=c.push.duration, at_tick=at_tick, phase=phase, valid=True,
+        fell=fall is not None, time_to_fall=None if fall is None else round((fall.tick - at_tick) * CONTROL_DT, 3),
+        max_tilt=float(tilt.max()), step_sizes=steps.length.round(4).tolist(), steps=step_rows)
+
+
+def invalid(c: Campaign, push: PlannedPush, trial_id: int) -> PushResult:
+    """The stored row of a push that was not measured."""
+    return PushResult(mode=push.mode, repeat=push.repeat, push_index=push.index, trial_id=trial_id,
+                      impulse=push.impulse, direction=tuple(c.push.direction), duration=c.push.duration, at_tick=-1,
+                      phase=None, valid=False, fell=False, time_to_fall=None, max_tilt=float("nan"),
+                      step_sizes=[], steps=[])
