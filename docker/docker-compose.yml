@@ -7,6 +7,7 @@ x-service: &service
     BIPED_ZENOH_CONNECT: tcp/router:7447
     BIPED_ROBOT: ${BIPED_ROBOT:-r0}
     BIPED_TIMING: ${BIPED_TIMING:-lockstep}
+    BIPED_PARAMS: ${BIPED_PARAMS:-}  # the parameter tree as JSON (empty: defaults; `biped params --json`)
   depends_on: [router]
   restart: on-failure
 

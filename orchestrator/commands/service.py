@@ -2,7 +2,7 @@
 
 Configuration from the environment (services/runtime/config.py): BIPED_ZENOH_CONNECT,
 BIPED_ROBOT, BIPED_TIMING, BIPED_LEASE_MS, BIPED_PLANT (sim | gateway: which plant `plant` is);
-a service's own parameters from its README.
+its parameters from its section of BIPED_PARAMS (services/runtime/params.py).
 """
 
 from __future__ import annotations
@@ -11,9 +11,11 @@ import argparse
 import importlib
 import logging
 import os
+import sys
 
 from orchestrator.stack import PLANTS, SERVICES
 from services.runtime.config import RuntimeConfig
+from services.runtime.params import ParamsError
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -26,5 +28,9 @@ def main(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {args.name} %(levelname)s %(message)s")
     config = RuntimeConfig.from_env(robot=args.robot, timing=args.timing)
     module = PLANTS[os.environ.get("BIPED_PLANT", "sim")] if args.name == "plant" else SERVICES[args.name]
-    importlib.import_module(module).serve(config)
+    try:
+        importlib.import_module(module).serve(config)
+    except ParamsError as exc:
+        print(f"biped service {args.name}: {exc}", file=sys.stderr)
+        return 2
     return 0

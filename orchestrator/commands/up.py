@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from orchestrator.params import add_params_argument, params_from_args, service_env
 from orchestrator.stack import DEFAULT_STACK, SERVICES, LocalStack, available_services, default_run_dir
 from services.runtime.config import RuntimeConfig
 
@@ -15,6 +16,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--services", nargs="+", choices=sorted(SERVICES), help="services to start (default: all available)")
     parser.add_argument("--timing", choices=("lockstep", "realtime"), default=None)
     parser.add_argument("--run-dir", default=None, help="logs and pid files (default BIPED_RUN_DIR or runs/local)")
+    add_params_argument(parser)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -26,6 +28,8 @@ def main(args: argparse.Namespace) -> int:
         print(f"biped up: not available in this build: {', '.join(missing)}")
         return 2
     extra_env = {"BIPED_PLANT": args.plant}
+    if args.params:  # else the services read BIPED_PARAMS of this environment, as `biped service` does
+        extra_env.update(service_env(params_from_args(args)))
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir()
     stack = LocalStack(config, services, run_dir, extra_env)
     stack.start()
