@@ -14,10 +14,8 @@ from interfaces.estimation import StateEstimate, StepEvent
 from interfaces.experiment import FallEvent, GroundTruth, Push, Reset
 from interfaces.plant import JointTargets, SensorFrame
 
-ALL_MESSAGES: tuple[type[Message], ...] = (
-    SensorFrame, JointTargets, StateEstimate, StepEvent, FootstepPlan, LearnedOffsets,
-    WalkCommand, Push, Reset, FallEvent, GroundTruth, ServiceHealth,
-)
+#: every message type: the Message subclasses of the modules imported above (a new one is listed by defining it)
+ALL_MESSAGES: tuple[type[Message], ...] = tuple(Message.__subclasses__())
 
 __all__ = [
     "ALL_MESSAGES", "LEARNING_MODES", "MODE_CONTROLLERS", "MODES", "SCHEMA_VERSION", "DecodeError", "FallEvent", "FootstepPlan",

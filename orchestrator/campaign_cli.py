@@ -36,6 +36,7 @@ def run_and_report(file: Path, out: Path | None = None, workers: int | None = No
                    modes: list[str] | None = None, in_process: bool = False) -> int:
     import msgspec
 
+    from interfaces import LEARNING_MODES
     from orchestrator.campaign_runner import code_version, run_campaign
     from orchestrator.params import to_builtins
     from orchestrator.report import write_report
@@ -72,6 +73,12 @@ def run_and_report(file: Path, out: Path | None = None, workers: int | None = No
     done = store.done()
     pending = [p for p in campaign_file.plan(c) if (p.mode, p.repeat, p.index) not in done
                and (modes is None or p.mode in modes)]
+    started_runs = {(m, r) for m, r, _ in done if m in LEARNING_MODES}
+    if in_process and any((p.mode, p.repeat) in started_runs for p in pending):
+        print(f"biped campaign: {out / DB_NAME} holds a learning run cut short, and --in-process saves no learner to "
+              "go on with; run the campaign again into another --out", file=sys.stderr)
+        store.close()
+        return 2
     n_workers = workers or c.workers
     print(f"campaign {c.name}: {len(pending)} pushes to run ({len(done)} already stored), {n_workers} workers -> {out}",
           flush=True)

@@ -287,3 +287,20 @@ def test_a_campaign_rerun_measures_the_same_pushes(tmp_path, private_config):
     assert records["a"][1] == "services" and records["inproc"][1] == "in-process"
     assert stored == json.loads(records["inproc"][0]) == to_builtins(resolve({"learner": {"eta": 0.5}}))
     assert stored["cpg"] == to_builtins(StackParams().cpg)
+
+
+def test_in_process_resume_refuses_a_learning_run_cut_short(tmp_path):
+    """--in-process saves no learner, so a learning run interrupted in the middle cannot go on learning:
+    the resume says so in one line instead of storing pushes of a learner that restarted from zero."""
+    path, out = write(tmp_path, LEARNING.replace("count = 5", "count = 2")), tmp_path / "out"
+    cli = [sys.executable, "-m", "orchestrator.cli", "campaign", "run", str(path), "--out", str(out), "--in-process"]
+    first = subprocess.run(cli, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stdout + first.stderr
+    con = sqlite3.connect(out / "results.sqlite")
+    assert con.execute("SELECT count(*), max(valid) FROM pushes").fetchone() == (2, 1)
+    con.execute("DELETE FROM pushes WHERE push_index = 1")  # as if killed after the first push
+    con.commit()
+    con.close()
+    again = subprocess.run([*cli, "--resume"], capture_output=True, text=True, timeout=120)
+    assert again.returncode == 2 and len(again.stderr.strip().splitlines()) == 1
+    assert "learning run cut short" in again.stderr

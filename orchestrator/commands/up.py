@@ -6,13 +6,13 @@ import argparse
 from pathlib import Path
 
 from orchestrator.params import add_params_argument, params_from_args, service_env
-from orchestrator.stack import DEFAULT_STACK, SERVICES, LocalStack, available_services, default_run_dir
+from orchestrator.stack import DEFAULT_STACK, PLANTS, SERVICES, LocalStack, available_services, default_run_dir
 from services.runtime.config import RuntimeConfig
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default=None, help="robot namespace (default BIPED_ROBOT or r0)")
-    parser.add_argument("--plant", choices=("sim", "gateway"), default="sim", help="simulated plant or real-robot gateway")
+    parser.add_argument("--plant", choices=sorted(PLANTS), default="sim", help="which plant: the simulation or the real-robot gateway")
     parser.add_argument("--services", nargs="+", choices=sorted(SERVICES), help="services to start (default: all available)")
     parser.add_argument("--timing", choices=("lockstep", "realtime"), default=None)
     parser.add_argument("--run-dir", default=None, help="logs and pid files (default BIPED_RUN_DIR or runs/local)")
