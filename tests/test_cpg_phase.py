@@ -9,11 +9,11 @@ analytic stack with lift = 0.12 at t = 2.29 s, seed 0.
 import numpy as np
 
 from orchestrator.inproc import InProcessStack
-from services.motion.cpg import CPGParams
+from orchestrator.params import resolve
 
 
 def test_phase_stays_below_two_pi_in_the_analytic_stack():
-    stack = InProcessStack(mode="analytic", cpg=CPGParams(lift=0.12), learning=False)
+    stack = InProcessStack(mode="analytic", params=resolve({"cpg": {"lift": 0.12}}), learning=False)
     rec = stack.episode(0, 2.5)
     assert len(rec.truth) > 200
     assert 0.0 <= stack.motion.cpg.phase < 2 * np.pi
