@@ -1,7 +1,8 @@
 """`biped bench NAME [--json]`: benchmarks of the control path, the simulator and the learner.
 
 Each benchmark module exposes ``configure(parser)`` and ``run(args) -> dict``;
-the result is printed as JSON (``--json``) or as ``key: value`` lines.
+the result is printed as JSON (``--json``) or as ``key: value`` lines, with the code version
+it was made with (and, for the benchmarks that build a stack, the resolved parameters).
 """
 
 from __future__ import annotations
@@ -33,5 +34,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from orchestrator.cli import print_result
 
-    print_result(importlib.import_module(args._bench_module).run(args), args.json)
+    from orchestrator.campaign_runner import code_version
+
+    result = importlib.import_module(args._bench_module).run(args)
+    print_result({**result, "code_version": code_version()}, args.json)
     return 0

@@ -83,7 +83,6 @@ def one_seed(job: tuple) -> dict:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from orchestrator.campaign_runner import code_version
     from orchestrator.params import params_from_args, to_builtins
 
     a = {k: getattr(args, k) for k in ("impulse", "pushes", "spread", "mode", "quiet", "frozen")}
@@ -97,8 +96,7 @@ def run(args: argparse.Namespace) -> dict:
     firsts = [r["falls_before_first_survival"] for r in per_seed]
     later = [f for r in per_seed for f in r["falls"][r["falls_before_first_survival"] + 1:]]
     all_falls = [f for r in per_seed for f in r["falls"]]
-    result = {"impulse": args.impulse, "mode": args.mode, "code_version": code_version(),
-              "params": to_builtins(a["params"]),
+    result = {"impulse": args.impulse, "mode": args.mode, "params": to_builtins(a["params"]),
               "median_falls_before_first_survival": statistics.median(firsts),
               "falls_before_first_survival": firsts,
               "later_fall_rate": round(sum(later) / len(later), 3) if later else None,

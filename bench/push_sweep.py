@@ -34,7 +34,6 @@ from multiprocessing import Pool
 import numpy as np
 
 from orchestrator import gait_metrics
-from orchestrator.campaign_runner import code_version
 from orchestrator.params import StackParams, add_params_argument, params_from_args, to_builtins
 from orchestrator.trial import PushSpec
 
@@ -104,8 +103,7 @@ def sweep(mode: str, impulses: list[float], pushes: int, seed: int = 0, after: f
             "survival_by_step_time": by_time,
             "pushes_per_impulse": pushes, "seed": seed, "step_x": step_x,
             "push_window_s": [push_from, push_from + 1.0], "duration_after_s": after,
-            "wall_time_s": round(time.monotonic() - t0, 1), "code_version": code_version(),
-            "params": to_builtins(params)}
+            "wall_time_s": round(time.monotonic() - t0, 1), "params": to_builtins(params)}
 
 
 STEP_TIME_BINS = (0.0, 0.1, 0.2, 0.3)  # s, lower edges; the last bin is open

@@ -26,7 +26,6 @@ from multiprocessing import Pool
 import numpy as np
 
 from orchestrator import gait_metrics
-from orchestrator.campaign_runner import code_version
 from orchestrator.params import StackParams, add_params_argument, params_from_args, to_builtins
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -87,7 +86,7 @@ def check(modes: list[str], seeds: int = 10, duration: float = 60.0, step_sizes:
                                   "per_seed": [r["mean_step"] for r in fw]}
         out[m] = res
     out["wall_time_s"] = round(time.monotonic() - t0, 1)
-    out.update(code_version=code_version(), params=to_builtins(params))
+    out["params"] = to_builtins(params)
     return out
 
 
