@@ -34,7 +34,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from orchestrator.cli import print_result
 
-    from orchestrator.campaign_runner import code_version
+    from orchestrator.results import code_version
 
     result = importlib.import_module(args._bench_module).run(args)
     print_result({**result, "code_version": code_version()}, args.json)

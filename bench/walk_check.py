@@ -47,11 +47,10 @@ def episode(job: tuple) -> dict:
     rec = stack.episode(seed, duration)
     tr = rec.truth
     t = np.array([g.t for g in tr]) - tr[0].t
-    steps = gait_metrics.find_steps(np.array([g.sole_heights for g in tr]),
-                                    np.array([g.left_foot for g in tr]), np.array([g.right_foot for g in tr]))
+    lf, rf = np.array([g.left_foot for g in tr]), np.array([g.right_foot for g in tr])
+    steps = gait_metrics.find_steps(np.array([g.sole_heights for g in tr]), lf, rf)
     steady = params.cpg.stand_time + params.cpg.ramp_time + 2.0
     lengths = np.array([s[0] for k, s in zip(steps.index, steps.length) if t[k] > steady])
-    lf, rf = np.array([g.left_foot for g in tr]), np.array([g.right_foot for g in tr])
     return {"mode": mode, "step_x": step_x, "seed": seed, "survived": rec.fall is None,
             "drift_m_per_min": round(gait_metrics.drift(lf, rf) / max(t[-1], 1e-9) * 60.0, 4),
             "fall_time": None if rec.fall is None else round(float(rec.fall.t - tr[0].t), 2),

@@ -46,10 +46,9 @@ import msgspec
 import numpy as np
 
 from interfaces import Mode
+from interfaces.params import NonNegative
 from orchestrator.params import StackParams
 
-NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
-Positive = Annotated[float, msgspec.Meta(gt=0.0)]
 
 
 class CampaignError(ValueError):

@@ -37,7 +37,8 @@ def run_and_report(file: Path, out: Path | None = None, workers: int | None = No
     import msgspec
 
     from interfaces import LEARNING_MODES
-    from orchestrator.campaign_runner import code_version, run_campaign
+    from orchestrator.campaign_runner import run_campaign
+    from orchestrator.results import code_version
     from orchestrator.params import to_builtins
     from orchestrator.report import write_report
 

@@ -19,7 +19,6 @@ import dataclasses
 import logging
 import multiprocessing as mp
 import queue
-import subprocess
 import sys
 import threading
 import time
@@ -38,20 +37,6 @@ from services.runtime.config import RuntimeConfig
 
 log = logging.getLogger("biped.campaign")
 STALL_S = 15.0  # wall seconds without ground truth = the stack is stuck
-
-
-def code_version() -> str:
-    """``git describe --always --dirty`` of the code, or the package version outside a checkout."""
-    try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent,
-                             capture_output=True, text=True, timeout=5)
-        if out.returncode == 0:
-            return out.stdout.strip()
-    except OSError:
-        pass
-    from importlib.metadata import version
-
-    return version("biped")
 
 
 def robot_name(c: Campaign, worker: int) -> str:

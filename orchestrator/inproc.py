@@ -25,7 +25,7 @@ from interfaces import (FallEvent, FootstepPlan, GroundTruth, JointTargets, Lear
 from interfaces.robot import CONTROL_DT
 from orchestrator.campaign import Campaign
 from orchestrator.params import StackParams
-from orchestrator.protocol import StackFailure
+from orchestrator.protocol import RecentPhases, StackFailure
 from orchestrator.trial import PushSpec, Recording
 from plant.sim.service import SimPlant
 from services.analytic.service import plan_for
@@ -69,13 +69,13 @@ class InProcessStack:
         self.motion = MotionNode(p.cpg)
         self.learner = WalkLearner(p.learner)
         self.learning_node = LearningNode(p.learner, copy.deepcopy(self.learner.models))
-        self.command = WalkCommand(tick=0, t=0.0, mode=self.mode, step_size=list(self.step_size),
-                                   learning=self.learning)
+        self.set_command(self.mode, self.step_size, self.learning)
 
-    def set_command(self, mode: str, step_x: float, learning: bool = True) -> None:
-        """What a WalkCommand on the bus does: the mode and the step size (m/step) from the next tick."""
-        self.mode, self.step_size, self.learning = mode, (step_x, 0.0, 0.0), learning
-        self.command = WalkCommand(tick=0, t=0.0, mode=mode, step_size=[step_x, 0.0, 0.0], learning=learning)
+    def set_command(self, mode: str, step_size: tuple[float, float, float], learning: bool = True) -> None:
+        """What a WalkCommand on the bus does: the mode and the step size (m/step, m/step, rad/step) from the
+        next tick."""
+        self.mode, self.step_size, self.learning = mode, tuple(step_size), learning
+        self.command = WalkCommand(tick=0, t=0.0, mode=mode, step_size=list(step_size), learning=learning)
 
     def _learn(self, job: UpdateJob | None) -> None:
         """The update the service's worker makes, done at once; the node swaps a copy of the models in at
@@ -144,7 +144,7 @@ class InProcessBackend:
         self.stack: InProcessStack | None = None
         self.serving: tuple[str, int] | None = None
         self.events: Iterator[GroundTruth | FallEvent] = iter(())
-        self.phases: dict[int, float] = {}
+        self.phases = RecentPhases()
 
     def prepare(self, mode: str, repeat: int) -> None:
         if self.stack is None or self.serving != (mode, repeat):
@@ -152,7 +152,7 @@ class InProcessBackend:
             self.serving = (mode, repeat)
 
     def new_trial(self, mode: str, step_size: float, seed: int) -> int:
-        self.stack.set_command(mode, step_size, learning=True)
+        self.stack.set_command(mode, (step_size, 0.0, 0.0), learning=True)
         first = self.stack.reset(seed)
         self.phases.clear()
         self.events = self._events()
@@ -161,10 +161,7 @@ class InProcessBackend:
     def _events(self) -> Iterator[GroundTruth | FallEvent]:
         """Ground truth and falls in the plant service's order (a fall before the truth of its tick)."""
         for truth, fall, targets, _ in self.stack.run():
-            self.phases[targets.tick] = targets.phase
-            if len(self.phases) > 4000:  # the protocol asks for the phase of a push one window after it
-                for tick in list(self.phases)[:2000]:
-                    del self.phases[tick]
+            self.phases.add(targets.tick, targets.phase)
             if fall is not None:
                 yield fall
             yield truth

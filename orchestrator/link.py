@@ -13,6 +13,7 @@ from typing import Union
 import zenoh
 
 from interfaces import DecodeError, FallEvent, GroundTruth, JointTargets, Push, Reset, StepEvent, WalkCommand, decode, encode, keys
+from orchestrator.protocol import RecentPhases
 
 Event = Union[GroundTruth, FallEvent, StepEvent]
 
@@ -28,7 +29,7 @@ class RobotLink:
         self._subs = [self._subscribe(keys.truth(robot), GroundTruth), self._subscribe(keys.fall(robot), FallEvent),
                       self._subscribe(keys.step(robot), StepEvent),
                       session.declare_subscriber(keys.joint_targets(robot), self._on_targets)]
-        self._phases: dict[int, float] = {}
+        self._phases = RecentPhases()
 
     def _on_targets(self, sample: zenoh.Sample) -> None:
         try:
@@ -36,10 +37,7 @@ class RobotLink:
         except DecodeError:
             self.decode_errors += 1
             return
-        self._phases[msg.tick] = msg.phase
-        if len(self._phases) > 1000:  # the oldest received first (a restarted stack counts ticks from 0 again)
-            for tick in list(self._phases)[:500]:
-                del self._phases[tick]
+        self._phases.add(msg.tick, msg.phase)
 
     def phase_at(self, tick: int) -> float | None:
         """The CPG's gait phase at a recent tick (rad), if seen."""

@@ -97,6 +97,30 @@ def trial_seed(c: Campaign, repeat: int, part: int, trial: int) -> int:
     return int(np.random.SeedSequence([c.seed, repeat, part, trial]).generate_state(1)[0])
 
 
+class RecentPhases:
+    """The CPG gait phase (rad) of the most recent ticks, by tick. The protocol asks for a push's phase once
+    its outcome window (at most 30 s) is over, so at least 30 s of ticks are kept; the oldest received go
+    first (a restarted stack counts its ticks from 0 again: ``clear`` then)."""
+
+    KEEP = 3000  # ticks always kept (30 s)
+    SLACK = 1000  # ticks dropped at once when the memory is full
+
+    def __init__(self) -> None:
+        self._by_tick: dict[int, float] = {}
+
+    def add(self, tick: int, phase: float) -> None:
+        self._by_tick[tick] = phase
+        if len(self._by_tick) > self.KEEP + self.SLACK:
+            for old in list(self._by_tick)[:self.SLACK]:
+                del self._by_tick[old]
+
+    def get(self, tick: int) -> float | None:
+        return self._by_tick.get(tick)
+
+    def clear(self) -> None:
+        self._by_tick.clear()
+
+
 def until_fall(truth: list[GroundTruth], fall: FallEvent | None) -> list[GroundTruth]:
     """The ground truth up to the fall tick: the FallEvent may arrive after later ground truth."""
     return truth if fall is None else [g for g in truth if g.tick <= fall.tick]

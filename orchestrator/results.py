@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import json
 import sqlite3
+import subprocess
 import threading
 import time
 from dataclasses import dataclass
@@ -58,6 +59,20 @@ CREATE TABLE IF NOT EXISTS steps (
 """
 
 DB_NAME = "results.sqlite"
+
+
+def code_version() -> str:
+    """``git describe --always --dirty`` of the code, or the package version outside a checkout."""
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent,
+                             capture_output=True, text=True, timeout=5)
+        if out.returncode == 0:
+            return out.stdout.strip()
+    except OSError:
+        pass
+    from importlib.metadata import version
+
+    return version("biped")
 
 
 @dataclass(frozen=True)

@@ -132,7 +132,7 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
               health: bool = False, params: StackParams = StackParams()) -> dict:
     """Bring up a private stack with ``params``, run one trial, tear it down; the JSON-able result, with the
     resolved parameters and the code version it was made with."""
-    from orchestrator.campaign_runner import code_version
+    from orchestrator.results import code_version
     from orchestrator.params import to_builtins
 
     config = config or RuntimeConfig.from_env(robot=f"trial{os.getpid()}")

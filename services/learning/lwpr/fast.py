@@ -38,24 +38,15 @@ def rsum(a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     return np.add.reduce(a, 0, out=out)
 
 
-def rsum_fn(a: np.ndarray):
-    """``f(out=...)`` summing the first axis of the fixed array ``a`` (row views made once)."""
+def reduce_rows_fn(a: np.ndarray, ufunc: np.ufunc):
+    """``f(out=...)`` reducing the first axis of the fixed array ``a`` with ``ufunc`` (np.add: the sum,
+    np.maximum: the maximum; row views made once)."""
     m = a.shape[0]
     if m == 1:
         return partial(np.positive, a[0])
     if m == 2:
-        return partial(np.add, a[0], a[1])
-    return partial(np.add.reduce, a, 0)
-
-
-def rmax_fn(a: np.ndarray):
-    """``f(out=...)``: maximum over the first axis of the fixed array ``a``."""
-    m = a.shape[0]
-    if m == 1:
-        return partial(np.positive, a[0])
-    if m == 2:
-        return partial(np.maximum, a[0], a[1])
-    return partial(np.maximum.reduce, a, 0)
+        return partial(ufunc, a[0], a[1])
+    return partial(ufunc.reduce, a, 0)
 
 
 @dataclass(slots=True, kw_only=True, eq=False)
@@ -107,7 +98,7 @@ class FastBuffers:
         self.G0, self.S2 = self.GS[0], self.GS[1]
         # temporaries
         self.td = np.empty((d, k))
-        self.td_sum = rsum_fn(self.td)
+        self.td_sum = reduce_rows_fn(self.td, np.add)
         td1 = np.empty((d + 1, k))
         self.t0, self.t1, self.t2, self.t3 = np.empty(k), np.empty(k), np.empty(k), np.empty(k)
         self.t4, self.t5, self.t6 = np.empty(k), np.empty(k), np.empty(k)
@@ -116,14 +107,14 @@ class FastBuffers:
         self.wy, self.wsv, self.ws0 = self.WYS[:, 0:1], self.WYS[:, 1:2], self.WYS[:, 1]
         self.tACC = np.empty((R, d + 2, k))
         self.tSXY = np.empty((R, d, k))
-        self.tSXY_sum = rsum_fn(self.tSXY.transpose(1, 0, 2))
+        self.tSXY_sum = reduce_rows_fn(self.tSXY.transpose(1, 0, 2), np.add)
         self.nrm = np.empty((R, 1, k))
         self.nrm0 = self.nrm[:, 0]
         self.nrm_ok = np.empty((R, 1, k), dtype=bool)
         self.inv = np.empty((R, 1, k))
         self.inv0 = self.inv[:, 0]
         self.tR = np.empty((R, k))
-        self.tR_sum = rsum_fn(self.tR)
+        self.tR_sum = reduce_rows_fn(self.tR, np.add)
         self.tE = np.empty((R + 1, k))
         self.Q = np.empty((2 * R, k))
         self.Q1, self.Q2 = self.Q[:R], self.Q[R:]
@@ -131,7 +122,7 @@ class FastBuffers:
         self.too_big = np.empty((d, k), dtype=bool)
         self.Gd = np.empty((d, k))
         self.Gd2 = np.empty((d, k))
-        self.Gd2_max = rmax_fn(self.Gd2)
+        self.Gd2_max = reduce_rows_fn(self.Gd2, np.maximum)
         self.YP1 = np.ones((2, k))  # (prediction of each field, 1)
         self.YP = self.YP1[0]
         self.ERR0, self.MET0 = np.empty_like(v.ERR), np.empty_like(v.MET)
