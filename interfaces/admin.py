@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import msgspec
 
-from interfaces.base import Message
+from interfaces.base import Message, bounded
 
 
 class ServiceHealth(Message, kw_only=True):
@@ -17,7 +17,13 @@ class ServiceHealth(Message, kw_only=True):
     mode              'lockstep' | 'realtime'
     msgs_in           messages received per key expression
     msgs_out          messages published per key expression
-    decode_errors     malformed messages dropped, per key expression
+    decode_errors     malformed messages dropped (bytes that are no message of the key's type), per key
+    rejected          messages that decoded but made no sense, dropped: key -> reason -> count
+                      (reasons: 'range:<field>' out of physical range or not finite, 'tick_ahead' a
+                      tick far ahead of the service's clock, and the consumer's own, e.g. 'push_limit')
+    rejected_out      outputs the service did not publish because they broke the same rules, per key
+    since_last_tick_s wall time since the service last handled a tick (joined inputs), s; 0 before
+                      the first; a running stack whose services show this growing is stalled
     handler_p50_ms, handler_p99_ms, handler_max_ms
                       handler latency over the recent window (last 4096 calls), ms
     handler_calls     handler invocations since start
@@ -29,14 +35,17 @@ class ServiceHealth(Message, kw_only=True):
     service: str
     robot: str
     pid: int
-    uptime: float
+    uptime: bounded(0.0, 1e10, "s")
     mode: str
     msgs_in: dict[str, int] = msgspec.field(default_factory=dict)
     msgs_out: dict[str, int] = msgspec.field(default_factory=dict)
     decode_errors: dict[str, int] = msgspec.field(default_factory=dict)
-    handler_p50_ms: float = 0.0
-    handler_p99_ms: float = 0.0
-    handler_max_ms: float = 0.0
+    rejected: dict[str, dict[str, int]] = msgspec.field(default_factory=dict)
+    rejected_out: dict[str, int] = msgspec.field(default_factory=dict)
+    since_last_tick_s: bounded(0.0, 1e10, "s") = 0.0
+    handler_p50_ms: bounded(0.0, 1e10, "ms") = 0.0
+    handler_p99_ms: bounded(0.0, 1e10, "ms") = 0.0
+    handler_max_ms: bounded(0.0, 1e10, "ms") = 0.0
     handler_calls: int = 0
     deadline_misses: int = 0
     handler_errors: int = 0
@@ -44,3 +53,7 @@ class ServiceHealth(Message, kw_only=True):
     @property
     def total_decode_errors(self) -> int:
         return sum(self.decode_errors.values())
+
+    @property
+    def total_rejected(self) -> int:
+        return sum(sum(reasons.values()) for reasons in self.rejected.values())

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Literal
 
 import msgspec
 
-from interfaces.base import Message, Vec2, Vec3
+from interfaces.base import Count, Message, bounded, vector
+from interfaces.robot import STEP_REACH
 
 #: Controller modes: which controllers the CPG listens to.
 Mode = Literal["open_loop", "analytic", "learned", "learned_only"]
@@ -39,13 +40,21 @@ class WalkCommand(Message, kw_only=True):
 
     mode        controller mode, one of MODES
     step_size   commanded step size S~: sagittal x (m/step), lateral y (m/step, added to the
-                nominal foot separation; 0 = in place), yaw (rad/step)
+                nominal foot separation; 0 = in place), yaw (rad/step); each within
+                the robot's reach interfaces.robot.STEP_REACH
     learning    whether the learning service updates its models (it still answers queries)
     """
 
     mode: Mode
-    step_size: Vec3 = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    step_size: vector(3, -1.0, 1.0) = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
     learning: bool = True
+
+    def __post_init__(self) -> None:
+        for axis, value, reach in zip("xy", self.step_size, STEP_REACH):
+            if abs(value) > reach:
+                raise ValueError(f"invalid: step size {axis} {value} beyond the robot's reach {reach} - at `$.step_size`")
+        if abs(self.step_size[2]) > STEP_REACH[2]:
+            raise ValueError(f"invalid: step yaw {self.step_size[2]} beyond the robot's reach {STEP_REACH[2]} - at `$.step_size`")
 
 
 class FootstepPlan(Message, kw_only=True):
@@ -60,9 +69,9 @@ class FootstepPlan(Message, kw_only=True):
     """
 
     support: Literal["left", "right"]
-    footstep: Vec3
-    time_remaining: Annotated[float, msgspec.Meta(ge=0.0)]
-    zmp_offset: Vec2 = msgspec.field(default_factory=lambda: [0.0, 0.0])
+    footstep: vector(3, -1.0, 1.0, "m, m, rad")
+    time_remaining: bounded(0.0, 10.0, "s")
+    zmp_offset: vector(2, -0.5, 0.5, "m") = msgspec.field(default_factory=lambda: [0.0, 0.0])
     saturated: bool = False
 
 
@@ -74,6 +83,6 @@ class LearnedOffsets(Message, kw_only=True):
     n_updates  number of model updates so far (0 = untrained)
     """
 
-    d_step: Vec2
-    d_time: float = 0.0
-    n_updates: int = 0
+    d_step: vector(2, -0.5, 0.5, "m")
+    d_time: bounded(-2.0, 2.0, "s") = 0.0
+    n_updates: Count = 0

@@ -9,7 +9,10 @@ from __future__ import annotations
 
 from typing import Literal
 
-from interfaces.base import Message, Vec3
+from interfaces.base import Angle, Count, Duration, Message, Rate, bounded, vector
+
+Relative3 = vector(3, -10.0, 10.0, "m, in the support frame")
+Velocity3 = vector(3, -50.0, 50.0, "m/s")
 
 Side = Literal["left", "right"]
 
@@ -28,17 +31,17 @@ class StateEstimate(Message, kw_only=True):
     episode                the SensorFrame episode this estimate belongs to
     """
 
-    pitch: float
-    roll: float
-    pitch_rate: float
-    roll_rate: float
+    pitch: Angle
+    roll: Angle
+    pitch_rate: Rate
+    roll_rate: Rate
     support: Side
-    com: Vec3
-    com_vel: Vec3
-    swing_foot: Vec3
-    time_in_step: float
-    step_index: int
-    episode: int = 0
+    com: Relative3
+    com_vel: Velocity3
+    swing_foot: Relative3
+    time_in_step: Duration
+    step_index: Count
+    episode: Count = 0
 
 
 class StepEvent(Message, kw_only=True):
@@ -59,15 +62,15 @@ class StepEvent(Message, kw_only=True):
     episode             SensorFrame episode
     """
 
-    step_index: int
+    step_index: Count
     new_support: Side
-    theta_pitch_e: float
-    theta_roll_e: float
-    theta_rate_pitch_e: float
-    theta_rate_roll_e: float
-    step_size: Vec3
-    duration: float
-    commanded: Vec3
-    com: Vec3
-    com_vel: Vec3
-    episode: int = 0
+    theta_pitch_e: Angle
+    theta_roll_e: Angle
+    theta_rate_pitch_e: Rate
+    theta_rate_roll_e: Rate
+    step_size: vector(3, -2.0, 2.0, "m, m, rad")
+    duration: bounded(0.0, 60.0, "s")
+    commanded: vector(3, -1.0, 1.0, "m, m, rad")
+    com: Relative3
+    com_vel: Velocity3
+    episode: Count = 0

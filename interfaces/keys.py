@@ -50,6 +50,11 @@ def push(robot: str) -> str:
     return _key(robot, "plant", "push")
 
 
+def push_applied(robot: str) -> str:
+    """The plant's acknowledgement of each push it applied (PushApplied)."""
+    return _key(robot, "plant", "push_applied")
+
+
 def reset(robot: str) -> str:
     return _key(robot, "plant", "reset")
 

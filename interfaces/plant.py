@@ -6,11 +6,12 @@ trunk with the same axes when upright. Joint vectors follow ``interfaces.robot.J
 
 from __future__ import annotations
 
+import math
 from typing import Annotated
 
 import msgspec
 
-from interfaces.base import Joints, Message, Quat, Vec3
+from interfaces.base import Count, JointRates, Joints, Message, Quat, bounded, vector
 
 
 class SensorFrame(Message, kw_only=True):
@@ -19,18 +20,23 @@ class SensorFrame(Message, kw_only=True):
     episode     int        incremented by every Reset; a service resets its state when it changes
     joint_pos   12 floats  measured joint angles, rad
     joint_vel   12 floats  measured joint velocities, rad/s
-    imu_quat    4 floats   trunk orientation w, x, y, z (trunk -> world)
+    imu_quat    4 floats   trunk orientation w, x, y, z (trunk -> world), a unit quaternion (norm 0.9-1.1)
     imu_gyro    3 floats   angular velocity in the trunk frame, rad/s
     imu_acc     3 floats   specific force (acceleration minus gravity) in the trunk frame, m/s^2;
                            reads (0, 0, +9.81) at rest upright
     """
 
-    episode: Annotated[int, msgspec.Meta(ge=0)]
+    episode: Count
     joint_pos: Joints
-    joint_vel: Joints
+    joint_vel: JointRates
     imu_quat: Quat
-    imu_gyro: Vec3
-    imu_acc: Vec3
+    imu_gyro: vector(3, -100.0, 100.0, "rad/s")
+    imu_acc: vector(3, -1000.0, 1000.0, "m/s^2")
+
+    def __post_init__(self) -> None:
+        norm = math.sqrt(sum(q * q for q in self.imu_quat))
+        if not 0.9 <= norm <= 1.1:
+            raise ValueError(f"invalid: imu_quat is not a unit quaternion (norm {norm:.3g}) - at `$.imu_quat`")
 
 
 class JointTargets(Message, kw_only=True):
@@ -42,5 +48,5 @@ class JointTargets(Message, kw_only=True):
     """
 
     positions: Joints
-    phase: Annotated[float, msgspec.Meta(ge=0.0, le=6.2832)] = 0.0
+    phase: bounded(0.0, 6.2832, "rad") = 0.0
     support: Annotated[str, msgspec.Meta(pattern="^(left|right|double)$")] = "double"

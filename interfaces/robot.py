@@ -25,3 +25,6 @@ JOINT_NAMES: tuple[str, ...] = tuple(f"{s[0]}_{j}" for s in SIDES for j in LEG_J
 N_JOINTS: int = len(JOINT_NAMES)
 #: control tick of every plant, s (100 Hz); messages carry tick and t = tick * CONTROL_DT
 CONTROL_DT: float = 0.01
+#: the largest commanded step the legs reach: sagittal x (m/step), lateral y (m/step, beyond the nominal
+#: separation), yaw (rad/step); the CPG's default step clips (services/motion/cpg.py CPGParams)
+STEP_REACH: tuple[float, float, float] = (0.25, 0.2, 0.3)

@@ -2,7 +2,7 @@
 
 A campaign is a TOML file (see ``campaigns/quick.toml``)::
 
-    name = "quick"
+    name = "quick"                      # letters, digits, _ . - : the folder runs/<name>
     modes = ["open_loop", "analytic"]   # controller modes to compare
     seed = 0                            # seeds the push plan and the plant of every trial
     repeats = 1                         # independent repetitions of the whole plan (a learning
@@ -16,12 +16,12 @@ A campaign is a TOML file (see ``campaigns/quick.toml``)::
 
     [push]
     count = 20                          # pushes per mode
-    impulse = { uniform = [0.5, 4.0] }  # N s; or { values = [1.0, 2.0, 3.0] } (cycled)
+    impulse = { uniform = [0.5, 4.0] }  # N s (at most 100); or { values = [1.0, 2.0, 3.0] } (cycled)
     direction = [1.0, 0.0]              # world x, y; [1, 0] = from behind
     duration = 0.1                      # s
     window = 3.0                        # s without a fall after the push = survived
     settle = 3.5                        # s, minimum time between two pushes (>= window)
-    jitter = 0.9                        # s, uniform random extra delay: random gait phase
+    jitter = 0.9                        # s (at most 60), uniform random extra delay: random gait phase
 
     [params.learner]                    # any section of the parameter tree (orchestrator/params.py):
     eta = 0.15                          # sim, cpg, capture_step, estimator, learner; unset fields keep
@@ -30,14 +30,17 @@ A campaign is a TOML file (see ``campaigns/quick.toml``)::
     [params.learner.gradient]
     lean_deadband = 0.03
 
-A fall ends the trial: the plant is reset and the campaign goes on with the
-next push after ``startup``. The impulses and delays are drawn once from
+At most ``MAX_PLANNED_PUSHES`` pushes (modes x repeats x count), checked before
+planning. A fall ends the trial: the plant is reset and the campaign goes on
+with the next push after ``startup``. The impulses and delays are drawn once from
 ``seed`` and are the same for every mode (a paired comparison).
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
@@ -46,9 +49,14 @@ import msgspec
 import numpy as np
 
 from interfaces import Mode
-from interfaces.params import NonNegative
 from orchestrator.params import StackParams
 
+MAX_PLANNED_PUSHES = 200_000  # modes x repeats x push.count, checked before the plan is made
+MAX_IMPULSE = 100.0  # N s: the Push message's limit (interfaces.experiment.Push.impulse)
+MAX_JITTER = 60.0  # s
+MAX_FILE_BYTES = 4 << 20  # a campaign file is read whole: 4 MiB at most
+NAME_RE = re.compile(r"[A-Za-z0-9_.-]+")  # a campaign name is a folder name: runs/<name>
+ImpulseNs = Annotated[float, msgspec.Meta(ge=0.0, le=MAX_IMPULSE)]  # N s
 
 
 class CampaignError(ValueError):
@@ -56,8 +64,8 @@ class CampaignError(ValueError):
 
 
 class Impulse(msgspec.Struct, forbid_unknown_fields=True):
-    uniform: Annotated[list[NonNegative], msgspec.Meta(min_length=2, max_length=2)] | None = None
-    values: Annotated[list[NonNegative], msgspec.Meta(min_length=1)] | None = None
+    uniform: Annotated[list[ImpulseNs], msgspec.Meta(min_length=2, max_length=2)] | None = None
+    values: Annotated[list[ImpulseNs], msgspec.Meta(min_length=1, max_length=100_000)] | None = None
 
 
 class Walk(msgspec.Struct, forbid_unknown_fields=True):
@@ -73,7 +81,7 @@ class PushSchedule(msgspec.Struct, forbid_unknown_fields=True):
     duration: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] = 0.1
     window: Annotated[float, msgspec.Meta(gt=0.0, le=30.0)] = 3.0
     settle: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 3.5
-    jitter: NonNegative = 0.9
+    jitter: Annotated[float, msgspec.Meta(ge=0.0, le=MAX_JITTER)] = 0.9
 
 
 class Campaign(msgspec.Struct, forbid_unknown_fields=True):
@@ -99,14 +107,27 @@ class PlannedPush:
 
 def _validate(c: Campaign) -> tuple[str, str] | None:
     """Checks the types cannot express: (key, reason) or None."""
+    if not NAME_RE.fullmatch(c.name) or c.name.startswith(".") or ".." in c.name:
+        return "name", (f"{c.name!r}: only letters, digits, '_', '.' and '-', no leading '.' and no '..' "
+                        "(it names the folder runs/<name>)")
+    planned = len(c.modes) * c.repeats * c.push.count
+    if planned > MAX_PLANNED_PUSHES:
+        return "push.count", (f"modes x repeats x count = {len(c.modes)} x {c.repeats} x {c.push.count} = {planned} "
+                              f"pushes planned, at most {MAX_PLANNED_PUSHES} allowed")
     imp = c.push.impulse
     if (imp.uniform is None) == (imp.values is None):
         return "push.impulse", "give exactly one of 'uniform = [lo, hi]' or 'values = [...]'"
     if imp.uniform is not None and not imp.uniform[0] < imp.uniform[1]:
         return "push.impulse.uniform", f"needs lo < hi, got {imp.uniform}"
+    largest = imp.uniform[1] if imp.uniform is not None else max(imp.values)
+    if largest > c.params.sim.max_push_impulse:
+        return "push.impulse", (f"{largest} N s is above the plant's max_push_impulse "
+                                f"({c.params.sim.max_push_impulse} N s; raise it in [params.sim])")
     if c.push.settle < c.push.window:
         return "push.settle", f"must be >= push.window ({c.push.window} s) so each outcome is decided first"
-    if np.hypot(*c.push.direction) == 0.0:
+    if not all(math.isfinite(v) for v in c.push.direction):
+        return "push.direction", f"must be finite, got {c.push.direction}"
+    if math.hypot(*c.push.direction) == 0.0:
         return "push.direction", "must not be zero"
     if len(set(c.modes)) != len(c.modes):
         return "modes", f"duplicate modes in {c.modes}"
@@ -116,9 +137,12 @@ def _validate(c: Campaign) -> tuple[str, str] | None:
 def load(path: Path) -> tuple[Campaign, str]:
     """Parse and validate a campaign file -> (campaign, sha256 of its bytes); CampaignError on any problem."""
     try:
-        data = Path(path).read_bytes()
+        with Path(path).open("rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise CampaignError(f"{path}: cannot read: {exc.strerror}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise CampaignError(f"{path}: (file): larger than {MAX_FILE_BYTES} bytes, not a campaign file")
     try:
         campaign = msgspec.toml.decode(data, type=Campaign)
     except msgspec.ValidationError as exc:

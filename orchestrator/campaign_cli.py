@@ -5,12 +5,15 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import shutil
 import sys
 import time
 from pathlib import Path
 
 from orchestrator import campaign as campaign_file
-from orchestrator.results import DB_NAME, ResultStore
+from orchestrator.results import DB_NAME, ResultStore, ResultStoreError, verify
+
+RUNS = Path("runs")  # the default output folders: runs/<campaign name>
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -34,14 +37,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run_and_report(file: Path, out: Path | None = None, workers: int | None = None, resume: bool = False,
                    modes: list[str] | None = None, in_process: bool = False) -> int:
-    import msgspec
-
-    from interfaces import LEARNING_MODES
-    from orchestrator.campaign_runner import run_campaign
-    from orchestrator.results import code_version
-    from orchestrator.params import to_builtins
-    from orchestrator.report import write_report
-
+    """`biped campaign run`: check the file and the folder, run the pending pushes, write the report; exit code."""
     try:
         c, file_hash = campaign_file.load(file)
     except campaign_file.CampaignError as exc:
@@ -54,11 +50,100 @@ def run_and_report(file: Path, out: Path | None = None, workers: int | None = No
     if unknown:
         print(f"biped campaign: --modes: {sorted(unknown)} not in the file's modes {c.modes}", file=sys.stderr)
         return 2
-    out = out or Path("runs") / c.name
+    if out is None:
+        out = RUNS / c.name
+        if not _inside(out, RUNS) or out.resolve() == RUNS.resolve():
+            print(f"biped campaign: {file}: name: {c.name!r} leads outside {RUNS}/ ({out.resolve()})", file=sys.stderr)
+            return 2
+    if not _inside(out / DB_NAME, out) or not _inside(out / "models", out):
+        print(f"biped campaign: {out}: its {DB_NAME} or models/ resolves outside it (a symlink?)", file=sys.stderr)
+        return 2
     if (out / DB_NAME).exists() and not resume:
         print(f"biped campaign: {out / DB_NAME} exists: pass --resume to continue it, or another --out", file=sys.stderr)
         return 2
-    store = ResultStore(out)
+    try:
+        return _run(c, file, file_hash, out, workers, resume, modes, in_process)
+    except ResultStoreError as exc:
+        print(f"biped campaign: {exc}", file=sys.stderr)
+        return 2
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    """``path`` resolves (symlinks followed) to ``folder`` or below it."""
+    return path.resolve().is_relative_to(folder.resolve())
+
+
+def discard_cut_short(c: campaign_file.Campaign, store: ResultStore, modes: list[str] | None = None) -> list[str]:
+    """On --resume: move every learning (mode, repeat) of ``modes`` (default: all) stored incomplete (fewer
+    valid pushes than planned, or any invalid) out of ``pushes`` (ResultStore.discard_run), as its learner
+    cannot go on identically; one line per discarded run."""
+    from interfaces import LEARNING_MODES
+
+    lines = []
+    stored = store.run_counts()
+    for mode in c.modes:
+        if mode not in LEARNING_MODES or (modes is not None and mode not in modes):
+            continue
+        for repeat in range(c.repeats):
+            valid, invalid = stored.get((mode, repeat), (0, 0))
+            if (valid or invalid) and (valid < c.push.count or invalid):
+                reason = (f"learning run cut short ({valid} of {c.push.count} pushes valid, {invalid} invalid): "
+                          "it re-runs from its first push")
+                n = store.discard_run(mode, repeat, reason)
+                lines.append(f"discarded {mode}/r{repeat}: {n} stored pushes moved to discarded_pushes, {reason}")
+    return lines
+
+
+def reset_learners(out: Path, runs: set[tuple[str, int]]) -> list[Path]:
+    """Delete the saved learner ``<out>/models/<mode>-r<repeat>`` of each learning run that starts from its
+    first push (ServiceBackend's BIPED_LEARNING_DIR), only inside ``<out>/models``; the folders deleted."""
+    models = (out / "models").resolve()
+    gone = []
+    for mode, repeat in sorted(runs):
+        folder = out / "models" / f"{mode}-r{repeat}"
+        if folder.is_symlink() or not folder.exists():
+            continue
+        if folder.resolve().parent != models:
+            raise ResultStoreError(f"{folder}: resolves outside {models}; not deleted")
+        try:
+            shutil.rmtree(folder)
+        except OSError as exc:
+            raise ResultStoreError(f"{folder}: cannot delete the saved learner: {exc.strerror}") from None
+        gone.append(folder)
+    return gone
+
+
+def _run(c: campaign_file.Campaign, file: Path, file_hash: str, out: Path, workers: int | None, resume: bool,
+         modes: list[str] | None, in_process: bool) -> int:
+    """run_and_report once the arguments are checked; ResultStoreError on a database fault."""
+    from orchestrator.report import write_report
+
+    store = ResultStore(out, check=resume)
+    try:
+        code = _measure(c, store, file, file_hash, out, workers, resume, modes, in_process)
+    finally:
+        store.close()
+    if code:
+        return code
+    try:
+        summary = write_report(out)
+    except OSError as exc:
+        print(f"biped campaign: {out}: cannot write the report: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    print(f"figure: {summary['figure']}\nreport: {summary['report']}")
+    return 0
+
+
+def _measure(c: campaign_file.Campaign, store: ResultStore, file: Path, file_hash: str, out: Path,
+             workers: int | None, resume: bool, modes: list[str] | None, in_process: bool) -> int:
+    """Check the stored campaign record, discard learning runs cut short, run the pending pushes; exit code."""
+    import msgspec
+
+    from interfaces import LEARNING_MODES
+    from orchestrator.campaign_runner import CampaignFailed, run_campaign
+    from orchestrator.params import to_builtins
+    from orchestrator.results import code_version
+
     params, backend = to_builtins(c.params), "in-process" if in_process else "services"
     stored = store.campaign_record()
     if stored is not None:
@@ -67,33 +152,29 @@ def run_and_report(file: Path, out: Path | None = None, workers: int | None = No
                    f"a run with the {stored[2]} backend" if stored[2] != backend else None)
         if problem:
             print(f"biped campaign: {out / DB_NAME} holds {problem}; use another --out", file=sys.stderr)
-            store.close()
             return 2
     else:
         store.write_campaign(c.name, str(file), file_hash, code_version(), msgspec.to_builtins(c), params, backend)
+    for line in discard_cut_short(c, store, modes) if resume else ():
+        print(line, flush=True)
     done = store.done()
     pending = [p for p in campaign_file.plan(c) if (p.mode, p.repeat, p.index) not in done
                and (modes is None or p.mode in modes)]
-    started_runs = {(m, r) for m, r, _ in done if m in LEARNING_MODES}
-    if in_process and any((p.mode, p.repeat) in started_runs for p in pending):
-        print(f"biped campaign: {out / DB_NAME} holds a learning run cut short, and --in-process saves no learner to "
-              "go on with; run the campaign again into another --out", file=sys.stderr)
-        store.close()
-        return 2
+    reset_learners(out, {(p.mode, p.repeat) for p in pending if p.mode in LEARNING_MODES})
     n_workers = workers or c.workers
     print(f"campaign {c.name}: {len(pending)} pushes to run ({len(done)} already stored), {n_workers} workers -> {out}",
           flush=True)
-    try:
-        if pending:
-            started = time.monotonic()
+    if pending:
+        started = time.monotonic()
+        try:
             progress = run_campaign(c, pending, store, out, n_workers, in_process=in_process)
-            minutes = (time.monotonic() - started) / 60
-            print(f"{progress.done} pushes in {minutes:.1f} min: {progress.done / minutes:.1f} pushes/min "
-                  f"with {n_workers} workers ({progress.falls} falls, {progress.invalid} invalid)", flush=True)
-    finally:
-        store.close()
-    summary = write_report(out)
-    print(f"figure: {summary['figure']}\nreport: {summary['report']}")
+        except CampaignFailed as exc:
+            print(f"biped campaign: {exc} ({store.counts()[0]} pushes stored in {out}; --resume goes on)",
+                  file=sys.stderr)
+            return 1
+        minutes = (time.monotonic() - started) / 60
+        print(f"{progress.done} pushes in {minutes:.1f} min: {progress.done / minutes:.1f} pushes/min "
+              f"with {n_workers} workers ({progress.falls} falls, {progress.invalid} invalid)", flush=True)
     return 0
 
 
@@ -110,10 +191,16 @@ def main(args: argparse.Namespace) -> int:
     if args.action == "report":
         from orchestrator.report import write_report
 
-        if not (args.dir / DB_NAME).exists():
-            print(f"biped campaign: {args.dir / DB_NAME}: no campaign database", file=sys.stderr)
+        try:
+            verify(args.dir)
+        except ResultStoreError as exc:
+            print(f"biped campaign: {exc}", file=sys.stderr)
             return 2
-        summary = write_report(args.dir)
+        try:
+            summary = write_report(args.dir)
+        except OSError as exc:
+            print(f"biped campaign: {args.dir}: cannot write the report: {exc.strerror or exc}", file=sys.stderr)
+            return 2
         print(json.dumps(summary) if args.json else f"figure: {summary['figure']}\nreport: {summary['report']}")
         return 0
     return run_and_report(args.file, args.out, args.workers, args.resume, args.modes, args.in_process)

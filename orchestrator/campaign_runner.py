@@ -5,8 +5,14 @@ and the two ways to run blocks in parallel:
 
 * services (``run_campaign``): each worker thread owns a LocalStack (robot
   ``<campaign>-w<i>``) on the shared router, its ``ServiceBackend`` talks to it over Zenoh;
-  a service that dies (its liveliness token vanishes) or a stack that stalls is a
-  ``StackFailure``: the push in flight is stored as invalid, the stack restarted;
+  a dead or frozen process is a ``StackFailure`` naming it, seen within ``CHECK_S`` of the
+  event flow stopping (a service or the router exited: ``Popen.poll``; stopped: /proc
+  state T; frozen: its liveliness token vanishes after the 1 s lease), and a stack
+  that is alive but sends nothing for ``STALL_S`` is one too: the push in flight is
+  stored as invalid with that reason, the stack restarted. The router this campaign
+  started (``RouterKeeper``) is restarted when it dies, at most ``ROUTER_RESTARTS``
+  times; then the campaign fails with one line (``CampaignFailed``). Every process is
+  leashed (orchestrator.stack): it dies with the orchestrator;
 * in process (``run_campaign(..., in_process=True)``): each worker is a process with an
   ``inproc.InProcessBackend``, writing to the same database.
 
@@ -26,17 +32,73 @@ from pathlib import Path
 
 import zenoh
 
-from interfaces import FallEvent, GroundTruth, mode_services
+from interfaces import FallEvent, GroundTruth, PushApplied, mode_services
 from orchestrator.campaign import Campaign, PlannedPush
 from orchestrator.link import Liveliness, RobotLink
 from orchestrator.params import service_env
 from orchestrator.protocol import Block, StackFailure, blocks, run_block
-from orchestrator.results import PushResult, ResultStore
-from orchestrator.stack import LocalStack, start_router, stop_pid_file
+from orchestrator.results import PushResult, ResultStore, ResultStoreError
+from orchestrator.stack import LocalStack, endpoint_reachable, proc_state, start_router, stop_process
 from services.runtime.config import RuntimeConfig
 
 log = logging.getLogger("biped.campaign")
 STALL_S = 15.0  # wall seconds without ground truth = the stack is stuck
+CHECK_S = 0.1  # s: the processes and liveliness are checked this often while events flow, and after this silence
+ROUTER_RESTARTS = 3  # router deaths a campaign recovers from; the next one fails it
+START_FAILURES = 3  # consecutive failed stack starts of one worker that fail the campaign
+
+
+class CampaignFailed(RuntimeError):
+    """The campaign cannot go on (the router keeps dying, stacks do not start); the message is one line."""
+
+
+class RouterKeeper:
+    """The campaign's router: started if none listens, restarted when the process it started dies."""
+
+    def __init__(self, config: RuntimeConfig, run_dir: Path) -> None:
+        self.config, self.run_dir = config, run_dir
+        self.endpoint = config.endpoints[0]
+        self.lock = threading.Lock()
+        self.proc = start_router(config, run_dir, leash=True)  # None: a router that this campaign did not start
+        self.generation = 0  # +1 per restart: sessions of an older generation are reopened
+        self.restarts = 0
+
+    def failure(self) -> str | None:
+        """'router ... died (pid, exit)' if the router this campaign started has exited, '... stopped
+        responding' if it is stopped (SIGSTOP), else None."""
+        proc = self.proc
+        if proc is not None and proc.poll() is not None:
+            return f"router {self.endpoint} died (pid {proc.pid}, exit {proc.returncode})"
+        if proc is not None and proc_state(proc.pid) in ("T", "t"):
+            return f"router {self.endpoint} stopped responding (pid {proc.pid} is stopped, e.g. SIGSTOP)"
+        return None
+
+    def ensure(self) -> int:
+        """Restart the router if it died (thread-safe, once per death); its generation. CampaignFailed after
+        ``ROUTER_RESTARTS`` restarts, or when a router this campaign did not start is gone."""
+        with self.lock:
+            dead = self.failure()
+            if dead is not None:
+                if self.restarts >= ROUTER_RESTARTS:
+                    raise CampaignFailed(f"{dead}, after {self.restarts} restarts; giving up")
+                log.warning("%s; restarting it (%d of %d)", dead, self.restarts + 1, ROUTER_RESTARTS)
+                self.restarts += 1
+                stop_process(self.proc, self.run_dir / "router.pid")  # a stopped one still holds the port
+                self.proc = None
+                try:
+                    self.proc = start_router(self.config, self.run_dir, leash=True)
+                except RuntimeError as exc:
+                    raise CampaignFailed(f"{dead}; restarting it failed: {exc}") from None
+                self.generation += 1
+            elif self.proc is None and not endpoint_reachable(self.endpoint):
+                raise CampaignFailed(f"router {self.endpoint} is gone (not started by this campaign)")
+            return self.generation
+
+    def stop(self) -> None:
+        with self.lock:
+            if self.proc is not None:
+                stop_process(self.proc, self.run_dir / "router.pid")
+                self.proc = None
 
 
 def robot_name(c: Campaign, worker: int) -> str:
@@ -75,32 +137,64 @@ class Progress:
 class ServiceBackend:
     """The protocol's backend on a LocalStack of real service processes (orchestrator.protocol.Backend)."""
 
-    def __init__(self, index: int, campaign: Campaign, config: RuntimeConfig, run_dir: Path, models_dir: Path) -> None:
+    def __init__(self, index: int, campaign: Campaign, config: RuntimeConfig, run_dir: Path, models_dir: Path,
+                 router: RouterKeeper | None = None) -> None:
         self.c = campaign
         self.config = dataclasses.replace(config, robot=robot_name(campaign, index))
         self.robot = self.config.robot
         self.run_dir = run_dir
         self.models_dir = models_dir  # one learning folder per (mode, repeat) below it
         self.params_env = service_env(campaign.params)
+        self.router = router
         self.stack: LocalStack | None = None
+        self.episode = 0
+        self.start_failures = 0
+        self._open(router.generation if router else 0)
+
+    def _open(self, generation: int) -> None:
+        """The backend's bus session, link and liveliness watch (reopened after a router restart)."""
+        self.generation = generation
         self.session = zenoh.open(self.config.zenoh_config("client"))
         self.link = RobotLink(self.session, self.robot)
         self.live = Liveliness(self.session, self.robot)
-        self.episode = 0
+        self.last_event: tuple[str, float] = ("nothing", time.monotonic())  # (what, when: monotonic s)
+        self._checked = 0.0
+
+    def _close_session(self) -> None:
+        self.live.close()
+        self.link.close()
+        self.session.close()
 
     def prepare(self, mode: str, repeat: int) -> None:
-        """(Re)start the stack unless the running one serves this mode and learning run."""
+        """(Re)start the stack unless the running one serves this mode and learning run (and the router, if it
+        died); StackFailure if the stack does not come up."""
         services = mode_services(mode)
         env = {**self.params_env, "BIPED_SEED": str(self.c.seed),
                "BIPED_LEARNING_DIR": str(self.models_dir / f"{mode}-r{repeat}")}
-        if self.stack is not None and (self.stack.services, self.stack.extra_env) == (services, env) and not self.live.lost:
+        generation = self.router.ensure() if self.router is not None else self.generation
+        if (self.stack is not None and (self.stack.services, self.stack.extra_env) == (services, env)
+                and generation == self.generation and self._failure() is None):
             return
         self.abort()
-        self.stack = LocalStack(self.config, services, self.run_dir, env)
-        self.stack.start()
-        self.live.lost = None
+        if generation != self.generation:
+            self._close_session()
+            self._open(generation)
+        self.stack = LocalStack(self.config, services, self.run_dir, env, leash=True)
+        try:
+            self.stack.start()
+        except Exception as exc:  # RuntimeError: not alive in time; zenoh errors: no router to connect to
+            self.stack = None
+            self.start_failures += 1
+            if self.start_failures >= START_FAILURES:
+                raise CampaignFailed(f"the stack of {self.robot} did not start "
+                                     f"{self.start_failures} times in a row: {exc}") from None
+            log.warning("%s: detected at start-up", exc)
+            raise StackFailure(f"stack {self.robot} did not start: {exc}") from None
+        self.start_failures = 0
+        self.live.reset()
         self.link.drain()
         self.episode = 0
+        self.last_event = ("nothing since the stack started", time.monotonic())
 
     def new_trial(self, mode: str, step_size: float, seed: int) -> int:
         self.link.command(mode, (step_size, 0.0, 0.0), learning=True)
@@ -115,21 +209,47 @@ class ServiceBackend:
     def push(self, push_id: int, at_tick: int, impulse: float, direction: tuple[float, float], duration: float) -> None:
         self.link.push(at_tick, impulse, direction, duration, push_id=push_id)
 
-    def next_event(self) -> GroundTruth | FallEvent:
+    def next_event(self) -> GroundTruth | FallEvent | PushApplied:
         while True:
             ev = self._event()
-            if isinstance(ev, (GroundTruth, FallEvent)) and ev.episode == self.episode:
+            if isinstance(ev, (GroundTruth, FallEvent, PushApplied)) and ev.episode == self.episode:
                 return ev
 
     def phase_at(self, tick: int) -> float | None:
         return self.link.phase_at(tick)
 
+    def _failure(self) -> str | None:
+        """A dead or frozen process of this worker's stack or of the campaign's router, in one line, or None."""
+        dead = self.router.failure() if self.router is not None else None
+        if dead is None and self.stack is not None:
+            dead = self.stack.failure(self.live.lost)
+        elif dead is None and self.live.lost:
+            dead = f"service {self.live.lost} of {self.robot} died"
+        return dead
+
+    def _check(self) -> None:
+        """StackFailure if a process is dead or frozen; logs how long the event flow had been silent (s): an
+        upper bound on the detection time, as a dead process stops the flow."""
+        self._checked = time.monotonic()
+        dead = self._failure()
+        if dead is not None:
+            silence = self._checked - self.last_event[1]
+            log.warning("%s: detected %.2f s after the last event", dead, silence)
+            raise StackFailure(dead)
+
     def _event(self):
-        if self.live.lost:
-            raise StackFailure(f"service {self.live.lost} of {self.robot} died")
-        ev = self.link.next_event(STALL_S)
-        if ev is None:
-            raise StackFailure(f"stack {self.robot} stalled (no ground truth for {STALL_S:.0f} s)")
+        """The next event; StackFailure when a process is dead or frozen, or after ``STALL_S`` s of silence."""
+        if time.monotonic() - self._checked >= CHECK_S:
+            self._check()
+        deadline = time.monotonic() + STALL_S
+        while (ev := self.link.next_event(CHECK_S)) is None:
+            self._check()
+            if time.monotonic() > deadline:
+                what, when = self.last_event
+                raise StackFailure(f"stack {self.robot} stalled: no event for {STALL_S:.0f} s, all processes alive "
+                                   f"(last seen: {what}, {time.monotonic() - when:.1f} s ago)")
+        self.last_event = (f"{type(ev).__name__} tick {getattr(ev, 'tick', '?')} of episode {getattr(ev, 'episode', '?')}",
+                           time.monotonic())
         return ev
 
     def abort(self) -> None:
@@ -139,9 +259,7 @@ class ServiceBackend:
 
     def close(self) -> None:
         self.abort()
-        self.live.close()
-        self.link.close()
-        self.session.close()
+        self._close_session()
 
 
 def run_campaign(c: Campaign, pending: list[PlannedPush], store: ResultStore, out_dir: Path, workers: int,
@@ -159,7 +277,7 @@ def run_campaign(c: Campaign, pending: list[PlannedPush], store: ResultStore, ou
 def _run_on_services(c: Campaign, work: list[Block], store: ResultStore, out_dir: Path, workers: int,
                      config: RuntimeConfig, progress: Progress) -> None:
     run_dir = out_dir / "logs"
-    router = start_router(config, run_dir)
+    router = RouterKeeper(config, run_dir)
     todo: queue.SimpleQueue[Block] = queue.SimpleQueue()
     for block in work:
         todo.put(block)
@@ -167,19 +285,25 @@ def _run_on_services(c: Campaign, work: list[Block], store: ResultStore, out_dir
     backends: list[ServiceBackend] = []
 
     def work_loop(index: int) -> None:
-        backend = ServiceBackend(index, c, config, run_dir, out_dir / "models")
-        backends.append(backend)
+        backend = None
         try:
-            while True:
+            router.ensure()
+            backend = ServiceBackend(index, c, config, run_dir, out_dir / "models", router)
+            backends.append(backend)
+            while not errors:
                 try:
                     block = todo.get_nowait()
                 except queue.Empty:
                     return
                 run_block(c, block, backend, store, index, progress.add)
-        except BaseException as exc:  # reported by the caller; the other workers go on
+        except BaseException as exc:  # reported by the caller; the other workers stop at their next block
             errors.append(exc)
         finally:
-            backend.close()
+            if backend is not None:
+                try:
+                    backend.close()
+                except Exception as exc:  # a session on a dead router: the processes are stopped already
+                    log.warning("worker %d: closing its bus session: %s", index, exc)
 
     threads = [threading.Thread(target=work_loop, args=(i,), daemon=True) for i in range(workers)]
     try:
@@ -192,34 +316,39 @@ def _run_on_services(c: Campaign, work: list[Block], store: ResultStore, out_dir
             backend.abort()
         raise
     finally:
-        if router is not None:
-            stop_pid_file(run_dir / "router.pid")
+        router.stop()
     if errors:
-        raise errors[0]
+        raise next((e for e in errors if isinstance(e, CampaignFailed)), errors[0])
 
 
-def _in_process_worker(c: Campaign, todo, db_dir: str, index: int) -> None:
-    """One worker process: blocks from ``todo`` on its own in-process stack, rows into the shared database."""
+def _in_process_worker(c: Campaign, todo, faults, db_dir: str, index: int) -> None:
+    """One worker process: blocks from ``todo`` on its own in-process stack, rows into the shared database; a
+    database fault goes to ``faults`` as its one-line message (exit 2)."""
     from orchestrator.inproc import InProcessBackend
 
-    store = ResultStore(Path(db_dir))
-    backend = InProcessBackend(c, robot=robot_name(c, index))
     try:
-        while (block := todo.get()) is not None:
-            run_block(c, block, backend, store, index)
-    finally:
-        store.close()
+        store = ResultStore(Path(db_dir))
+        backend = InProcessBackend(c, robot=robot_name(c, index))
+        try:
+            while (block := todo.get()) is not None:
+                run_block(c, block, backend, store, index)
+        finally:
+            store.close()
+    except ResultStoreError as exc:
+        faults.put(f"worker {index}: {exc}")
+        sys.exit(2)
 
 
 def _run_in_processes(c: Campaign, work: list[Block], store: ResultStore, workers: int, progress: Progress) -> None:
     ctx = mp.get_context("spawn")
-    todo = ctx.Queue()
+    todo, faults = ctx.Queue(), ctx.Queue()
     for block in work:
         todo.put(block)
     n = min(workers, len(work))
     for _ in range(n):
         todo.put(None)
-    procs = [ctx.Process(target=_in_process_worker, args=(c, todo, str(store.path.parent), i)) for i in range(n)]
+    procs = [ctx.Process(target=_in_process_worker, args=(c, todo, faults, str(store.path.parent), i))
+             for i in range(n)]
     before = store.counts()
     for p in procs:
         p.start()
@@ -234,4 +363,8 @@ def _run_in_processes(c: Campaign, work: list[Block], store: ResultStore, worker
     progress.show(*(now - was for now, was in zip(store.counts(), before)))
     failed = [p.exitcode for p in procs if p.exitcode != 0]
     if failed:
-        raise RuntimeError(f"{len(failed)} in-process worker(s) failed (exit codes {failed}); see the log above")
+        reasons = []
+        while not faults.empty():
+            reasons.append(faults.get())
+        raise CampaignFailed("; ".join(reasons) if reasons else
+                             f"{len(failed)} in-process worker(s) failed (exit codes {failed}); see the log above")

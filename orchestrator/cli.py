@@ -17,6 +17,7 @@ import sys
 #: command name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "router": ("orchestrator.commands.router", "run a Zenoh router on the configured endpoint"),
+    "secrets": ("orchestrator.commands.secrets", "make per-stack bus credentials (docker: dictionary + env files)"),
     "up": ("orchestrator.commands.up", "start the router and a robot's services as local processes"),
     "down": ("orchestrator.commands.down", "stop what `biped up` started"),
     "status": ("orchestrator.commands.status", "list the alive services of a robot with their health"),

@@ -20,8 +20,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from interfaces import (FallEvent, FootstepPlan, GroundTruth, JointTargets, LearnedOffsets, Push, StepEvent,
-                        WalkCommand, decode, encode, mode_uses)
+from interfaces import (FallEvent, FootstepPlan, GroundTruth, JointTargets, LearnedOffsets, Push, PushApplied,
+                        StepEvent, WalkCommand, decode, encode, mode_uses)
 from interfaces.robot import CONTROL_DT
 from orchestrator.campaign import Campaign
 from orchestrator.params import StackParams
@@ -40,12 +40,13 @@ TickHook = Callable[[int, FootstepPlan | None, LearnedOffsets | None], None]
 
 class Tick(NamedTuple):
     """One control tick of the chain: the ground truth after it, the fall it detected, the joint targets
-    it applied and the step the estimator ended on it (or None)."""
+    it applied, the step the estimator ended on it (or None) and the pushes the plant applied on it."""
 
     truth: GroundTruth
     fall: FallEvent | None
     targets: JointTargets
     step: StepEvent | None
+    applied: list[PushApplied]
 
 
 def wire(msg):
@@ -92,8 +93,9 @@ class InProcessStack:
         self.plant.advance(np.asarray(self.plant.sim.sense().joint_pos))
         return self.plant.ground_truth()
 
-    def request_push(self, push: Push) -> None:
-        self.plant.request_push(push)
+    def request_push(self, push: Push) -> str | None:
+        """What a Push on the bus does (it goes through the codec): queued, or the plant's reason to refuse it."""
+        return self.plant.request_push(wire(push))
 
     def run(self, on_tick: TickHook | None = None) -> Iterator[Tick]:
         """Tick by tick, for ever; the learner learns at every step end and at the fall.
@@ -114,7 +116,7 @@ class InProcessStack:
             fall = self.plant.advance(np.asarray(targets.positions))
             if fall is not None and learning:
                 self._learn(self.learning_node.fall_job(wire(fall), self.command))
-            yield Tick(self.plant.ground_truth(), fall, targets, step)
+            yield Tick(self.plant.ground_truth(), fall, targets, step, self.plant.take_applied())
 
     def episode(self, seed: int, duration: float, pushes: list[PushSpec] = (),
                 on_tick: TickHook | None = None) -> Recording:
@@ -158,10 +160,12 @@ class InProcessBackend:
         self.events = self._events()
         return first.tick
 
-    def _events(self) -> Iterator[GroundTruth | FallEvent]:
-        """Ground truth and falls in the plant service's order (a fall before the truth of its tick)."""
-        for truth, fall, targets, _ in self.stack.run():
+    def _events(self) -> Iterator[GroundTruth | FallEvent | PushApplied]:
+        """Push acknowledgements, ground truth and falls in the plant service's order (acknowledgements, then
+        a fall, then the truth of the tick)."""
+        for truth, fall, targets, _, applied in self.stack.run():
             self.phases.add(targets.tick, targets.phase)
+            yield from (wire(a) for a in applied)
             if fall is not None:
                 yield fall
             yield truth
@@ -170,7 +174,7 @@ class InProcessBackend:
         self.stack.request_push(Push(tick=at_tick, t=0.0, push_id=push_id, impulse=impulse, direction=list(direction),
                                      duration=duration))
 
-    def next_event(self) -> GroundTruth | FallEvent:
+    def next_event(self) -> GroundTruth | FallEvent | PushApplied:
         try:
             return next(self.events)
         except StopIteration:

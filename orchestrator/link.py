@@ -1,7 +1,7 @@
 """The orchestrator's connection to one robot's stack: commands out, events in.
 
 Commands: WalkCommand, Reset, Push (scheduled at a plant tick, so lockstep
-trials stay deterministic). Events (FallEvent, StepEvent, GroundTruth) arrive on
+trials stay deterministic). Events (FallEvent, StepEvent, GroundTruth, PushApplied) arrive on
 Zenoh threads and are queued in order for the caller.
 """
 
@@ -12,10 +12,11 @@ from typing import Union
 
 import zenoh
 
-from interfaces import DecodeError, FallEvent, GroundTruth, JointTargets, Push, Reset, StepEvent, WalkCommand, decode, encode, keys
+from interfaces import (DecodeError, FallEvent, GroundTruth, JointTargets, Push, PushApplied, Reset, StepEvent, WalkCommand,
+                        decode, encode, keys)
 from orchestrator.protocol import RecentPhases
 
-Event = Union[GroundTruth, FallEvent, StepEvent]
+Event = Union[GroundTruth, FallEvent, StepEvent, PushApplied]
 
 
 class RobotLink:
@@ -27,7 +28,7 @@ class RobotLink:
         self._pubs = {name: session.declare_publisher(key(robot)) for name, key in
                       (("command", keys.command), ("reset", keys.reset), ("push", keys.push))}
         self._subs = [self._subscribe(keys.truth(robot), GroundTruth), self._subscribe(keys.fall(robot), FallEvent),
-                      self._subscribe(keys.step(robot), StepEvent),
+                      self._subscribe(keys.step(robot), StepEvent), self._subscribe(keys.push_applied(robot), PushApplied),
                       session.declare_subscriber(keys.joint_targets(robot), self._on_targets)]
         self._phases = RecentPhases()
 
@@ -89,11 +90,13 @@ class RobotLink:
 
 
 class Liveliness:
-    """Tracks which services of a robot are alive; remembers the first one that vanished."""
+    """Tracks which services of a robot are alive; remembers the first one that vanished (``lost``) and
+    when (``lost_at``, time.monotonic() s)."""
 
     def __init__(self, session: zenoh.Session, robot: str) -> None:
         self.alive: set[str] = set()
         self.lost: str | None = None
+        self.lost_at: float | None = None
         self._sub = session.liveliness().declare_subscriber(keys.alive_all(robot), self._on_sample, history=True)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
@@ -102,7 +105,14 @@ class Liveliness:
             self.alive.add(name)
         else:
             self.alive.discard(name)
-            self.lost = self.lost or name
+            if self.lost is None:
+                import time  # here: this class is the only user in this module
+
+                self.lost, self.lost_at = name, time.monotonic()
+
+    def reset(self) -> None:
+        """Forget the vanished service (after a stack restart)."""
+        self.lost = self.lost_at = None
 
     def close(self) -> None:
         self._sub.undeclare()

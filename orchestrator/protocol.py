@@ -14,6 +14,9 @@ on one ``Backend``:
   drops it if the current push fells the robot);
 * the outcome: a fall within ``push.window`` s of the push, else survived; a fall ends
   the trial, the next push gets a new one;
+* a push is measured only with the plant's acknowledgement (PushApplied) of exactly the
+  planned push (id, impulse, direction, tick); without it the push did not happen as
+  planned and is stored invalid with the reason;
 * a fall before the push's tick (walking) retries the same push in a new trial, at most
   ``MAX_UNPUSHED_FALLS`` times; after that, and when the backend fails (``StackFailure``:
   a service died, the stack stalled), the push is stored as invalid;
@@ -31,7 +34,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from interfaces import LEARNING_MODES, FallEvent, GroundTruth
+from interfaces import LEARNING_MODES, FallEvent, GroundTruth, PushApplied
 from interfaces.robot import CONTROL_DT
 from orchestrator import gait_metrics
 from orchestrator.campaign import Campaign, PlannedPush
@@ -59,8 +62,9 @@ class Backend(Protocol):
     def push(self, push_id: int, at_tick: int, impulse: float, direction: tuple[float, float], duration: float) -> None:
         """Schedule a push of ``impulse`` N s over ``duration`` s at plant tick ``at_tick``."""
 
-    def next_event(self) -> GroundTruth | FallEvent:
-        """The next ground truth or fall of the current episode, in plant order; StackFailure if none comes."""
+    def next_event(self) -> GroundTruth | FallEvent | PushApplied:
+        """The next ground truth, fall or push acknowledgement of the current episode, in plant order;
+        StackFailure if none comes."""
 
     def phase_at(self, tick: int) -> float | None:
         """The CPG's gait phase (rad) at a recent tick, if known."""
@@ -161,11 +165,11 @@ def run_block(c: Campaign, block: Block, backend: Backend, store: ResultStore, w
                     ahead = at_tick + to_ticks(c.push.settle) + to_ticks(following.delay)
                     sent_ahead = (following.index, ahead)
                     _send(c, backend, following, ahead)
-                window, fall = _watch(c, backend, at_tick)
+                window, fall, applied = _watch(c, backend, at_tick)
             except StackFailure as exc:
                 log.warning("push %s/r%d/%d invalid: %s; restarting the stack", mode, push.repeat, push.index, exc)
                 store.note_failure(trial_id, str(exc))
-                record(invalid(c, push, trial_id))
+                record(invalid(c, push, trial_id, f"stack failure: {exc}"))
                 backend.abort()
                 earliest = None
                 break
@@ -177,7 +181,10 @@ def run_block(c: Campaign, block: Block, backend: Backend, store: ResultStore, w
                 unpushed_falls += 1
                 if unpushed_falls < MAX_UNPUSHED_FALLS:
                     continue
-                result = invalid(c, push, trial_id)
+                result = invalid(c, push, trial_id, f"fell walking before the push {MAX_UNPUSHED_FALLS} times")
+            elif (problem := ack_problem(c, push, at_tick, applied)) is not None:
+                log.warning("push %s/r%d/%d invalid: %s", mode, push.repeat, push.index, problem)
+                result = invalid(c, push, trial_id, problem)
             else:
                 result = measured(c, push, trial_id, at_tick, window, fall, backend.phase_at(at_tick))
             record(result)
@@ -189,22 +196,43 @@ def _send(c: Campaign, backend: Backend, push: PlannedPush, at_tick: int) -> Non
     backend.push(push.index, at_tick, push.impulse, tuple(c.push.direction), c.push.duration)
 
 
-def _watch(c: Campaign, backend: Backend, at_tick: int) -> tuple[list[GroundTruth] | None, FallEvent | None]:
-    """The ground truth of the outcome window of the push at ``at_tick`` and its fall, if any;
-    (None, fall) if the robot fell before the push."""
+def _watch(c: Campaign, backend: Backend, at_tick: int
+           ) -> tuple[list[GroundTruth] | None, FallEvent | None, list[PushApplied]]:
+    """The ground truth of the outcome window of the push at ``at_tick``, its fall (if any) and the push
+    acknowledgements seen meanwhile; (None, fall, acks) if the robot fell before the push."""
     end = at_tick + to_ticks(c.push.window)
     window: list[GroundTruth] = []
     fall: FallEvent | None = None
+    applied: list[PushApplied] = []
     while True:
         ev = backend.next_event()
-        if isinstance(ev, FallEvent):
+        if isinstance(ev, PushApplied):
+            applied.append(ev)
+        elif isinstance(ev, FallEvent):
             if ev.tick < at_tick:
-                return None, ev
+                return None, ev, applied
             fall = ev
         elif ev.tick >= at_tick:
             window.append(ev)
             if ev.tick >= end or (fall is not None and ev.tick >= fall.tick):
-                return until_fall(window, fall), fall
+                return until_fall(window, fall), fall, applied
+
+
+def ack_problem(c: Campaign, push: PlannedPush, at_tick: int, applied: list[PushApplied]) -> str | None:
+    """Why the plant's acknowledgements do not show the planned push applied as planned, or None."""
+    mine = [a for a in applied if a.push_id == push.index]
+    if not mine:
+        return "the plant did not acknowledge the push (refused or not applied)"
+    if len(mine) > 1:
+        return f"the plant applied the push {len(mine)} times"
+    a = mine[0]
+    d = np.asarray(c.push.direction, dtype=float)
+    d = d / np.linalg.norm(d)
+    if a.tick != at_tick or a.impulse != push.impulse or a.duration != c.push.duration \
+            or not np.allclose(a.direction, d, atol=1e-9):
+        return (f"applied {a.impulse} N s along {a.direction} at tick {a.tick} for {a.duration} s, planned "
+                f"{push.impulse} N s along {d.round(6).tolist()} at tick {at_tick} for {c.push.duration} s")
+    return None
 
 
 def measured(c: Campaign, push: PlannedPush, trial_id: int, at_tick: int, window: list[GroundTruth],
@@ -230,9 +258,9 @@ def measured(c: Campaign, push: PlannedPush, trial_id: int, at_tick: int, window
         max_tilt=float(tilt.max()), step_sizes=steps.length.round(4).tolist(), steps=step_rows)
 
 
-def invalid(c: Campaign, push: PlannedPush, trial_id: int) -> PushResult:
-    """The stored row of a push that was not measured."""
+def invalid(c: Campaign, push: PlannedPush, trial_id: int, reason: str) -> PushResult:
+    """The stored row of a push that was not measured, and why."""
     return PushResult(mode=push.mode, repeat=push.repeat, push_index=push.index, trial_id=trial_id,
                       impulse=push.impulse, direction=tuple(c.push.direction), duration=c.push.duration, at_tick=-1,
                       phase=None, valid=False, fell=False, time_to_fall=None, max_tilt=float("nan"),
-                      step_sizes=[], steps=[])
+                      step_sizes=[], steps=[], reason=reason)

@@ -4,6 +4,15 @@
 orchestrator all use this. Logs and pid files live under
 ``<run_dir>/<robot>/`` (``<service>.log``, ``<service>.pid``); the router's under
 ``<run_dir>/router.*``. A service is one line in ``SERVICES``.
+
+**Leash** (``leash=True``: trials, campaigns; not ``biped up``, whose stack outlives
+it): the child processes die with the orchestrator process however it ends
+(kill -9 too). Each child inherits the read end of one pipe whose write end only
+this process holds (non-inheritable); a thread in the child blocks reading it, and
+EOF (the kernel closes the write end when this process dies) makes the child
+SIGTERM itself, then exit after ``LEASH_GRACE_S``. Not PR_SET_PDEATHSIG: it fires
+when the *thread* that started the child ends, and campaign workers start stacks
+(and restart the router) from threads that end before the process does.
 """
 
 from __future__ import annotations
@@ -14,6 +23,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -57,10 +67,50 @@ def endpoint_reachable(endpoint: str, timeout: float = 0.2) -> bool:
         return False
 
 
-def _spawn(argv: list[str], log_path: Path, pid_path: Path, env: dict[str, str]) -> subprocess.Popen:
+LEASH_GRACE_S = 2.0  # s between a leashed child's SIGTERM to itself and its hard exit
+_leash_lock = threading.Lock()
+_leash_fds: tuple[int, int] | None = None  # (read, write) of this process's leash pipe
+
+
+def _leash_fd() -> int:
+    """The read end of this process's leash pipe (created once; the write end is never closed)."""
+    global _leash_fds
+    with _leash_lock:
+        if _leash_fds is None:
+            _leash_fds = os.pipe()  # both ends non-inheritable: children get the read end via pass_fds only
+        return _leash_fds[0]
+
+
+def leashed_main() -> None:
+    """A leashed child: ``python -c ... FD ARGS``; runs ``biped ARGS`` until FD reads EOF (module docstring)."""
+    fd, args = int(sys.argv[1]), sys.argv[2:]
+
+    def watch() -> None:
+        try:
+            while os.read(fd, 64):
+                pass
+        except OSError:
+            pass
+        print(f"biped {' '.join(args)}: the orchestrator is gone; stopping", file=sys.stderr, flush=True)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(LEASH_GRACE_S)
+        os._exit(75)
+
+    threading.Thread(target=watch, name="leash", daemon=True).start()
+    from orchestrator.cli import main
+
+    sys.exit(main(args))
+
+
+def _spawn(argv: list[str], log_path: Path, pid_path: Path, env: dict[str, str], leash: bool = False) -> subprocess.Popen:
     log_path.parent.mkdir(parents=True, exist_ok=True)
+    fds: tuple[int, ...] = ()
+    if leash:
+        fds = (_leash_fd(),)
+        argv = [argv[0], "-c", "from orchestrator.stack import leashed_main; leashed_main()", str(fds[0]), *argv[3:]]
     with open(log_path, "ab") as log:
-        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
+                                pass_fds=fds)
     pid_path.write_text(str(proc.pid))
     return proc
 
@@ -69,22 +119,25 @@ def _biped_argv(*args: str) -> list[str]:
     return [sys.executable, "-m", "orchestrator.cli", *args]
 
 
-def start_router(config: RuntimeConfig, run_dir: Path) -> subprocess.Popen | None:
-    """Start ``biped router`` unless one already listens; wait until it accepts connections."""
+def start_router(config: RuntimeConfig, run_dir: Path, leash: bool = False) -> subprocess.Popen | None:
+    """Start ``biped router`` unless one already listens; wait until it accepts connections (10 s at most).
+    ``leash``: it dies with this process (module docstring)."""
     endpoint = config.endpoints[0]
     if endpoint_reachable(endpoint):
         return None
-    env = {**os.environ, "BIPED_ZENOH_CONNECT": ",".join(config.endpoints)}
-    proc = _spawn(_biped_argv("router"), run_dir / "router.log", run_dir / "router.pid", env)
+    env = {**os.environ, "BIPED_ZENOH_CONNECT": ",".join(config.endpoints), **config.security_env()}
+    proc = _spawn(_biped_argv("router"), run_dir / "router.log", run_dir / "router.pid", env, leash)
     deadline = time.monotonic() + 10.0
     while not endpoint_reachable(endpoint):
         if proc.poll() is not None or time.monotonic() > deadline:
+            stop_process(proc, run_dir / "router.pid")
             raise RuntimeError(f"router did not come up on {endpoint}; see {run_dir / 'router.log'}")
         time.sleep(0.05)
     return proc
 
 
-def start_service(name: str, config: RuntimeConfig, run_dir: Path, extra_env: dict[str, str] | None = None) -> subprocess.Popen:
+def start_service(name: str, config: RuntimeConfig, run_dir: Path, extra_env: dict[str, str] | None = None,
+                  leash: bool = False) -> subprocess.Popen:
     if name not in SERVICES:
         raise ValueError(f"unknown service {name!r}; known: {', '.join(SERVICES)}")
     env = {
@@ -93,11 +146,12 @@ def start_service(name: str, config: RuntimeConfig, run_dir: Path, extra_env: di
         "BIPED_ROBOT": config.robot,
         "BIPED_TIMING": config.timing,
         "BIPED_LEASE_MS": str(config.lease_ms),
+        **config.security_env(),  # the credentials file; each service logs in as its own role
         **(extra_env or {}),
     }
     d = run_dir / config.robot
     stop_pid_file(d / f"{name}.pid")  # a leftover of a killed orchestrator must not run twice
-    return _spawn(_biped_argv("service", name), d / f"{name}.log", d / f"{name}.pid", env)
+    return _spawn(_biped_argv("service", name), d / f"{name}.log", d / f"{name}.pid", env, leash)
 
 
 def stop_pid_file(pid_path: Path, timeout: float = 3.0) -> bool:
@@ -128,10 +182,65 @@ def stop_pid_file(pid_path: Path, timeout: float = 3.0) -> bool:
 
 
 def _is_zombie(pid: int) -> bool:
+    return proc_state(pid) == "Z"
+
+
+def proc_state(pid: int) -> str | None:
+    """The state letter of /proc/<pid>/stat (R, S, T = stopped, Z = zombie ...); None if gone."""
     try:
-        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] == "Z"
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[-1].split()[0]
+    except (OSError, IndexError):
+        return None
+
+
+def stop_processes(procs: list[tuple[subprocess.Popen, Path | None]], timeout: float = 3.0) -> None:
+    """SIGTERM (and SIGCONT, for a stopped one) each process, SIGKILL what still runs after ``timeout`` s,
+    reap all; remove each pid file that names its process. Never raises for a process that is gone."""
+    for proc, pid_path in procs:
+        if pid_path is not None:
+            try:
+                if int(pid_path.read_text()) == proc.pid:
+                    pid_path.unlink()
+            except (OSError, ValueError):
+                pass
+        if proc.poll() is None:
+            for sig in (signal.SIGTERM, signal.SIGCONT):
+                try:
+                    proc.send_signal(sig)
+                except ProcessLookupError:
+                    pass
+    deadline = time.monotonic() + timeout
+    for proc, _ in procs:
+        try:
+            proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:  # unkillable (D state): leave it to init
+                pass
+
+
+def stop_process(proc: subprocess.Popen, pid_path: Path | None = None, timeout: float = 3.0) -> None:
+    """``stop_processes`` for one process."""
+    stop_processes([(proc, pid_path)], timeout)
+
+
+def _log_tail(path: Path) -> str:
+    """Why a service exited, from the last 2 kB of its log: its last one-line error (``biped ...: ...``),
+    else the last non-empty line, or ''."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(max(0, f.seek(0, os.SEEK_END) - 2048))
+            lines = [ln.strip() for ln in f.read().decode(errors="replace").splitlines() if ln.strip()]
     except OSError:
-        return False
+        return ""
+    errors = [ln for ln in lines if ln.startswith("biped ")]
+    return (errors or lines or [""])[-1][:300]
+
+
+class StackDied(RuntimeError):
+    """A process of a local stack died or froze (the message names it)."""
 
 
 class BusClient:
@@ -178,31 +287,69 @@ class LocalStack:
     extra_env: dict[str, str] = dataclasses.field(default_factory=dict)
     processes: dict[str, subprocess.Popen] = dataclasses.field(default_factory=dict)
     router: subprocess.Popen | None = None
+    leash: bool = False  # the processes die with this one (module docstring); False for `biped up`
 
     def start(self, wait: float = 60.0) -> None:
-        self.router = self.router or start_router(self.config, self.run_dir)
-        for name in self.services:
-            self.start_service(name)
-        client = BusClient(self.config)
+        """Start the router (if none listens) and the services; return when all are alive. RuntimeError, with
+        everything stopped again, as soon as a process dies or is stopped (``failure``), or after ``wait`` s."""
+        self.router = self.router or start_router(self.config, self.run_dir, self.leash)
         try:
-            missing = client.wait_alive(self.config.robot, self.services, timeout=wait)
-        finally:
-            client.close()
+            for name in self.services:
+                self.start_service(name)
+            client = BusClient(self.config)
+            try:
+                deadline = time.monotonic() + wait
+                while (missing := set(self.services) - client.alive(self.config.robot)):
+                    if (dead := self.failure()) is not None or time.monotonic() > deadline:
+                        break
+                    time.sleep(0.1)
+            finally:
+                client.close()
+        except BaseException:
+            self.stop()
+            raise
         if missing:
             self.stop()
             logs = ", ".join(str(self.run_dir / self.config.robot / f"{m}.log") for m in sorted(missing))
-            raise RuntimeError(f"services not alive after {wait:.0f} s: {', '.join(sorted(missing))} (logs: {logs})")
+            what = f"{dead} while starting" if dead else f"services not alive after {wait:.0f} s: {', '.join(sorted(missing))}"
+            raise RuntimeError(f"{what} (logs: {logs})")
 
     def start_service(self, name: str) -> None:
-        self.processes[name] = start_service(name, self.config, self.run_dir, self.extra_env)
+        self.processes[name] = start_service(name, self.config, self.run_dir, self.extra_env, self.leash)
+
+    def pids(self) -> dict[str, int]:
+        """Service name (and ``router``, if this stack started it) -> pid."""
+        return {**{n: p.pid for n, p in self.processes.items()}, **({"router": self.router.pid} if self.router else {})}
+
+    def failure(self, lost: str | None = None) -> str | None:
+        """What is wrong with the stack, in one line, or None: this stack's router or a service exited
+        (``poll``), a service is stopped (SIGSTOP: /proc state T), or ``lost`` (a service whose liveliness
+        token vanished, e.g. a frozen process dropped after the lease) while its process still runs."""
+        robot = self.config.robot
+        if self.router is not None and self.router.poll() is not None:
+            return f"router {self.config.endpoints[0]} died (pid {self.router.pid}, exit {self.router.returncode})"
+        for name, proc in self.processes.items():
+            if proc.poll() is not None:
+                tail = _log_tail(self.run_dir / robot / f"{name}.log") if proc.returncode > 0 else ""
+                return f"service {name} of {robot} died (pid {proc.pid}, exit {proc.returncode})" + (
+                    f": {tail}" if tail else "")
+        for name, proc in self.processes.items():
+            if proc_state(proc.pid) in ("T", "t"):
+                return f"service {name} of {robot} stopped responding (pid {proc.pid} is stopped, e.g. SIGSTOP)"
+        if lost is not None and lost in self.processes:
+            return (f"service {lost} of {robot} stopped responding (pid {self.processes[lost].pid}: its liveliness "
+                    f"token vanished, lease {self.config.lease_ms} ms)")
+        if lost is not None:
+            return f"service {lost} of {robot} vanished from the bus"
+        return None
 
     def stop(self) -> None:
-        for name in reversed(list(self.processes)):
-            stop_pid_file(self.run_dir / self.config.robot / f"{name}.pid")
-            self.processes.pop(name).wait(timeout=5)
+        """Stop the services (and this stack's router): SIGTERM, SIGKILL after 3 s; never raises."""
+        d = self.run_dir / self.config.robot
+        procs, self.processes = self.processes, {}
+        stop_processes([(p, d / f"{n}.pid") for n, p in reversed(list(procs.items()))])
         if self.router is not None:
-            stop_pid_file(self.run_dir / "router.pid")
-            self.router.wait(timeout=5)
+            stop_process(self.router, self.run_dir / "router.pid")
             self.router = None
 
     def __enter__(self) -> "LocalStack":

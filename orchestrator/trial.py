@@ -11,6 +11,10 @@ down and reports::
 
 Gait figures (mean step size, clearance) are over the steps after the CPG's
 start-up ramp.
+
+A process of the stack that dies or freezes ends the trial within ~2 s with
+one line naming it (``StackDied``; exit status 1); the stack is leashed
+(orchestrator.stack): killing the trial kills its processes.
 """
 
 from __future__ import annotations
@@ -20,9 +24,11 @@ import hashlib
 import os
 import re
 import tempfile
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import zenoh
@@ -30,11 +36,14 @@ import zenoh
 from interfaces import MODES, FallEvent, GroundTruth, StepEvent, mode_services
 from interfaces.robot import CONTROL_DT
 from orchestrator import gait_metrics
-from orchestrator.link import RobotLink
+from orchestrator.link import Liveliness, RobotLink
 from orchestrator.params import StackParams, service_env
 from orchestrator.protocol import until_fall
-from orchestrator.stack import BusClient, LocalStack
+from orchestrator.stack import BusClient, LocalStack, StackDied
 from services.runtime.config import RuntimeConfig
+
+CHECK_S = 0.1  # s of silence after which the stack's processes are checked
+STALL_S = 10.0  # s without an event while every process runs = the stack stalled
 
 
 
@@ -64,21 +73,36 @@ class Recording:
     fall: FallEvent | None = None
 
 
+def next_event(link: RobotLink, check: Callable[[], str | None] | None, timeout: float = STALL_S):
+    """The link's next event; StackDied with ``check()``'s message as soon as it names a dead or frozen
+    process (checked after every ``CHECK_S`` s of silence), or after ``timeout`` s without any."""
+    deadline = time.monotonic() + timeout
+    while (ev := link.next_event(CHECK_S)) is None:
+        if check is not None and (dead := check()):
+            raise StackDied(dead)
+        if time.monotonic() > deadline:
+            raise StackDied(f"robot {link.robot}: the stack stalled (no event for {timeout:.0f} s)")
+    return ev
+
+
 def record_trial(link: RobotLink, mode: str, step_size, seed: int, duration: float,
-                 pushes: list[PushSpec], episode: int) -> Recording:
-    """Run one episode on an up-and-running stack; ``episode`` is the number the Reset will start."""
+                 pushes: list[PushSpec], episode: int, check: Callable[[], str | None] | None = None) -> Recording:
+    """Run one episode on an up-and-running stack; ``episode`` is the number the Reset will start.
+    ``check()`` names a dead process of the stack, or returns None (StackDied then; LocalStack.failure)."""
     link.command(mode, step_size)
     link.reset(seed)
-    first = link.wait_episode_start(episode)
+    while not (isinstance(first := next_event(link, check, 20.0), GroundTruth) and first.episode >= episode):
+        pass
     start = first.tick
     for i, p in enumerate(pushes):
         link.push(start + int(round(p.at / CONTROL_DT)), p.impulse, p.direction, p.duration, push_id=i)
     rec = Recording(truth=[first])
     end = start + int(round(duration / CONTROL_DT))
     while True:
-        ev = link.next_event(timeout=10.0)
-        if ev is None:
-            raise TimeoutError(f"robot {link.robot}: the stack stalled at tick {rec.truth[-1].tick}")
+        try:
+            ev = next_event(link, check)
+        except StackDied as exc:
+            raise StackDied(f"{exc} (at tick {rec.truth[-1].tick})") from None
         if getattr(ev, "episode", episode) != episode:
             continue
         if isinstance(ev, GroundTruth):
@@ -137,14 +161,17 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
 
     config = config or RuntimeConfig.from_env(robot=f"trial{os.getpid()}")
     run_dir = run_dir or Path(tempfile.mkdtemp(prefix="biped-trial-"))
-    stack = LocalStack(config, mode_services(mode), run_dir, {"BIPED_SEED": str(seed), **service_env(params)})
+    stack = LocalStack(config, mode_services(mode), run_dir, {"BIPED_SEED": str(seed), **service_env(params)},
+                       leash=True)
     wall0 = time.monotonic()
     stack.start()
     session = zenoh.open(config.zenoh_config("client"))
     link = RobotLink(session, config.robot)
+    live = Liveliness(session, config.robot)
     try:
         t_run = time.monotonic()
-        rec = record_trial(link, mode, (step_size, 0.0, 0.0), seed, duration, list(pushes), episode=1)
+        rec = record_trial(link, mode, (step_size, 0.0, 0.0), seed, duration, list(pushes), episode=1,
+                           check=lambda: stack.failure(live.lost))
         wall_run = time.monotonic() - t_run
         result = summarize(rec, params.cpg.stand_time + params.cpg.ramp_time)
         result.update(mode=mode, seed=seed, wall_time=round(time.monotonic() - wall0, 2),
@@ -159,6 +186,7 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
         result.update(code_version=code_version(), params=to_builtins(params))
         return result
     finally:
+        live.close()
         link.close()
         session.close()
         stack.stop()
@@ -184,6 +212,11 @@ def main(args: argparse.Namespace) -> int:
     from orchestrator.params import params_from_args
 
     params = params_from_args(args)
-    print_result(run_trial(args.mode, args.duration, args.step_size, args.push, args.seed, health=args.health,
-                           params=params), args.json)
+    try:
+        result = run_trial(args.mode, args.duration, args.step_size, args.push, args.seed, health=args.health,
+                           params=params)
+    except (StackDied, RuntimeError) as exc:  # RuntimeError: the stack did not come up
+        print(f"biped trial: {exc}", file=sys.stderr)
+        return 1
+    print_result(result, args.json)
     return 0

@@ -5,9 +5,9 @@ over resets (``t = tick * dt``), ``episode`` counts Resets. Each control tick th
 caller reads ``sensor_frame()`` (SensorFrame of tick k), computes JointTargets(k) and
 calls ``advance(targets)``, which applies the pushes due, steps the physics one control
 tick (k -> k + 1), detects a fall (a FallEvent, once per episode) and applies a requested
-Reset at the tick's end. ``ground_truth()`` is the noise-free state for evaluation only;
-no controller may read it. ``idle_targets()`` are the joint targets held when none
-arrived in time (real-time timing).
+Reset at the tick's end; ``take_applied()`` then acknowledges the pushes it applied.
+``ground_truth()`` is the noise-free state for evaluation only; no controller may read it.
+``idle_targets()`` are the joint targets held when none arrived in time (real-time timing).
 
 ``plant.shell.serve_plant`` puts any Plant on the bus (lockstep or real time) as the
 ``plant`` service, and ``orchestrator.inproc.InProcessStack`` drives one without a bus:
@@ -21,7 +21,7 @@ from typing import Protocol
 
 import numpy as np
 
-from interfaces import FallEvent, GroundTruth, Push, SensorFrame
+from interfaces import FallEvent, GroundTruth, Push, PushApplied, SensorFrame
 
 
 class Plant(Protocol):
@@ -32,8 +32,12 @@ class Plant(Protocol):
     def request_reset(self, seed: int) -> None:
         """Reset with ``seed`` at the end of the next ``advance`` (a new episode)."""
 
-    def request_push(self, push: Push) -> None:
-        """Queue a push; it starts on the first tick at or after ``push.tick``."""
+    def request_push(self, push: Push) -> str | None:
+        """Queue a push (it starts on the first tick at or after ``push.tick``); or refuse it: the reason
+        (e.g. ``push_limit``: above the plant's maximum impulse)."""
+
+    def take_applied(self) -> list[PushApplied]:
+        """The acknowledgements of the pushes applied since the last call (they started this tick)."""
 
     def advance(self, targets: np.ndarray) -> FallEvent | None:
         """One control tick with ``targets`` (rad, interfaces.robot.JOINT_NAMES order); a new fall or None."""

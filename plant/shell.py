@@ -1,7 +1,10 @@
 """Any ``plant.interface.Plant`` as the `plant` service on the bus.
 
 Publishes SensorFrame every control tick and GroundTruth (evaluation only) on its own
-key; applies JointTargets, Push and Reset; publishes FallEvent once per episode.
+key; applies JointTargets, Push and Reset; publishes FallEvent once per episode and a
+PushApplied for every push it applied. JointTargets outside the URDF limits are rejected
+(``joint_limit``, see ``targets_problem``); a Push the plant refuses is rejected with the
+plant's reason (``Plant.request_push``).
 
 lockstep  after SensorFrame(k) the plant waits for JointTargets(k); if none arrives
           within ``RESEND_S`` (a service still starting), SensorFrame(k) is re-sent, and
@@ -17,20 +20,38 @@ import logging
 import numpy as np
 
 from interfaces import JointTargets, Push, Reset, keys
+from model.robot import joint_limits
 from plant.interface import Plant
 from services.runtime import RuntimeConfig, Service
 
 log = logging.getLogger("biped.plant")
 RESEND_S = 0.5  # s without JointTargets in lockstep before the SensorFrame is re-sent
+LIMIT_TOLERANCE = 1e-6  # rad beyond a URDF limit still accepted (float rounding of a clipped target)
+
+
+def targets_problem(msg: JointTargets) -> str | None:
+    """``joint_limit`` if a target lies outside its joint's URDF range, else None."""
+    lim = joint_limits()
+    q = np.asarray(msg.positions)
+    if np.any(q < lim["lower"] - LIMIT_TOLERANCE) or np.any(q > lim["upper"] + LIMIT_TOLERANCE):
+        return "joint_limit"
+    return None
 
 
 def serve_plant(plant: Plant, config: RuntimeConfig) -> None:
     """Run ``plant`` as the robot's `plant` service until stopped (module docstring)."""
     svc = Service("plant", config=config)
     robot = svc.robot
-    pub_sensors, pub_truth, pub_fall = (svc.publisher(k(robot)) for k in (keys.sensors, keys.truth, keys.fall))
+    pub_sensors, pub_truth, pub_fall, pub_applied = (svc.publisher(k(robot)) for k in (
+        keys.sensors, keys.truth, keys.fall, keys.push_applied))
     svc.on(keys.reset(robot), Reset, lambda m: plant.request_reset(m.seed))
-    svc.on(keys.push(robot), Push, plant.request_push)
+
+    def on_push(push: Push) -> None:
+        reason = plant.request_push(push)
+        if reason is not None:
+            svc.reject(keys.push(robot), reason, f"push {push.push_id} ({push.impulse} N s at tick {push.tick})")
+
+    svc.on(keys.push(robot), Push, on_push)
     frame = plant.sensor_frame()
 
     def publish_tick() -> None:
@@ -41,6 +62,9 @@ def serve_plant(plant: Plant, config: RuntimeConfig) -> None:
 
     def step(targets: np.ndarray) -> None:
         event = plant.advance(targets)
+        svc.mark_tick(plant.tick, plant.t)
+        for applied in plant.take_applied():
+            pub_applied.put(applied)
         if event is not None:
             log.info("fall: %s (%s)", event.reason, event.detail)
             pub_fall.put(event)
@@ -58,11 +82,16 @@ def serve_plant(plant: Plant, config: RuntimeConfig) -> None:
                 pub_sensors.put(frame)
             progress["tick"] = plant.tick
 
-        svc.on_tick({"targets": (keys.joint_targets(robot), JointTargets)}, on_targets, trigger="targets")
+        svc.on_tick({"targets": (keys.joint_targets(robot), JointTargets)}, on_targets, trigger="targets",
+                    checks={"targets": targets_problem})
         svc.every(RESEND_S, resend_if_stalled)
     else:
         latest: dict[str, JointTargets] = {}
-        svc.on(keys.joint_targets(robot), JointTargets, lambda m: latest.__setitem__("targets", m))
+        def realtime_problem(msg: JointTargets) -> str | None:
+            return "tick_ahead" if msg.tick > plant.tick else targets_problem(msg)
+
+        svc.on(keys.joint_targets(robot), JointTargets, lambda m: latest.__setitem__("targets", m),
+               check=realtime_problem)
 
         def realtime_tick() -> None:
             msg = latest.get("targets")

@@ -289,18 +289,29 @@ def test_a_campaign_rerun_measures_the_same_pushes(tmp_path, private_config):
     assert stored["cpg"] == to_builtins(StackParams().cpg)
 
 
-def test_in_process_resume_refuses_a_learning_run_cut_short(tmp_path):
-    """--in-process saves no learner, so a learning run interrupted in the middle cannot go on learning:
-    the resume says so in one line instead of storing pushes of a learner that restarted from zero."""
+def test_in_process_resume_replays_a_learning_run_cut_short(tmp_path):
+    """A learning run interrupted in the middle cannot go on learning identically: the resume discards its
+    stored pushes (one line, moved to discarded_pushes) and replays it from its first push, storing the same
+    outcomes as the uninterrupted run."""
     path, out = write(tmp_path, LEARNING.replace("count = 5", "count = 2")), tmp_path / "out"
     cli = [sys.executable, "-m", "orchestrator.cli", "campaign", "run", str(path), "--out", str(out), "--in-process"]
     first = subprocess.run(cli, capture_output=True, text=True, timeout=300)
     assert first.returncode == 0, first.stdout + first.stderr
+    outcome = ("SELECT mode, repeat, push_index, valid, fell, time_to_fall, max_tilt, step_sizes, at_tick, phase "
+               "FROM pushes ORDER BY push_index")
     con = sqlite3.connect(out / "results.sqlite")
     assert con.execute("SELECT count(*), max(valid) FROM pushes").fetchone() == (2, 1)
+    uninterrupted = con.execute(outcome).fetchall()
     con.execute("DELETE FROM pushes WHERE push_index = 1")  # as if killed after the first push
     con.commit()
     con.close()
-    again = subprocess.run([*cli, "--resume"], capture_output=True, text=True, timeout=120)
-    assert again.returncode == 2 and len(again.stderr.strip().splitlines()) == 1
-    assert "learning run cut short" in again.stderr
+    again = subprocess.run([*cli, "--resume"], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stdout + again.stderr
+    discarded = [line for line in again.stdout.splitlines() if line.startswith("discarded ")]
+    assert len(discarded) == 1 and "learned_only/r0: 1 stored pushes" in discarded[0]
+    assert "learning run cut short" in discarded[0]
+    con = sqlite3.connect(out / "results.sqlite")
+    assert con.execute(outcome).fetchall() == uninterrupted
+    assert con.execute("SELECT push_index, discard_reason LIKE 'learning run cut short%' FROM discarded_pushes"
+                       ).fetchall() == [(0, 1)]
+    con.close()

@@ -15,6 +15,8 @@ from hypothesis import strategies as st
 
 import interfaces as I
 from interfaces import keys
+from interfaces.base import Message, unbounded_fields
+from interfaces.robot import STEP_REACH
 
 J = [0.01 * i for i in range(12)]
 EXAMPLES: list[I.Message] = [
@@ -32,6 +34,7 @@ EXAMPLES: list[I.Message] = [
     I.LearnedOffsets(tick=7, t=0.07, d_step=[0.01, 0.0], d_time=-0.02, n_updates=3),
     I.WalkCommand(tick=0, t=0.0, mode="learned", step_size=[0.04, 0.0, 0.0], learning=False),
     I.Push(tick=0, t=0.0, push_id=9, impulse=2.5, direction=[1.0, 0.0], duration=0.1),
+    I.PushApplied(tick=600, t=6.0, push_id=9, impulse=2.5, direction=[1.0, 0.0], duration=0.1, episode=2),
     I.Reset(tick=0, t=0.0, seed=42),
     I.FallEvent(tick=9, t=0.09, reason="tilt", detail="trunk tilt 0.8 rad", tilt=0.8, episode=2),
     I.GroundTruth(tick=7, t=0.07, com=[0.0, 0.0, 0.45], com_vel=[0.0, 0.0, 0.0], trunk_pos=[0.0, 0.0, 0.5],
@@ -133,12 +136,24 @@ def fields_of(msg_type) -> dict[str, MI.Field]:
     return {f.name: f for f in MI.type_info(msg_type).fields}
 
 
+def meet_cross_field_rules(msg_type, kw: dict) -> dict:
+    """Bend generated values to the rules one field's bounds cannot say (the messages' ``__post_init__``)."""
+    if "imu_quat" in kw:
+        norm = sum(q * q for q in kw["imu_quat"]) ** 0.5
+        kw["imu_quat"] = [q / norm for q in kw["imu_quat"]] if norm > 1e-3 else [1.0, 0.0, 0.0, 0.0]
+    if msg_type is I.WalkCommand and "step_size" in kw:
+        kw["step_size"] = [max(-r, min(r, v)) for v, r in zip(kw["step_size"], STEP_REACH)]
+    if msg_type is I.Push and kw.get("direction") == [0.0, 0.0]:
+        kw["direction"] = [1.0, 0.0]
+    return kw
+
+
 def messages(msg_type) -> st.SearchStrategy:
     """Valid instances of ``msg_type``; optional fields are sometimes left at their defaults."""
     fields = [f for f in fields_of(msg_type).values() if f.name != "schema"]
     return st.fixed_dictionaries({f.name: valid_values(f.type) for f in fields if f.required},
                                  optional={f.name: valid_values(f.type) for f in fields if not f.required}
-                                 ).map(lambda kw: msg_type(**kw))
+                                 ).map(lambda kw: msg_type(**meet_cross_field_rules(msg_type, kw)))
 
 
 any_message = st.sampled_from(I.ALL_MESSAGES).flatmap(messages)
@@ -214,6 +229,56 @@ def test_bad_field_is_rejected_naming_the_field(case):
     text = str(err.value)
     assert text.startswith(f"{msg_type.__name__}: ")
     assert re.search(rf"(\$\.{name}[`\[]|field `{name}`|{name} version)", text), text
+
+
+def float_fields(msg_type) -> list[str]:
+    """Fields holding floats, alone or in a list."""
+    out = []
+    for f in MI.type_info(msg_type).fields:
+        t = _unwrap(f.type)
+        if isinstance(t, MI.ListType):
+            t = _unwrap(t.item_type)
+        if isinstance(t, MI.FloatType):
+            out.append(f.name)
+    return out
+
+
+@pytest.mark.parametrize("msg", EXAMPLES, ids=lambda m: type(m).__name__)
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf"), 1e300])
+def test_no_float_of_any_message_takes_nan_inf_or_absurd_values(msg, bad):
+    """Every float field, alone or in a list, rejects NaN, +-inf and 1e300 as InvalidMessage naming the field."""
+    names = float_fields(type(msg))
+    assert names or type(msg) in (I.Reset,), "a message without floats besides t?"
+    for name in names:
+        as_dict = msgspec.to_builtins(msg)
+        value = as_dict[name]
+        as_dict[name] = [bad] * len(value) if isinstance(value, list) else bad
+        with pytest.raises(I.InvalidMessage) as err:
+            I.decode(msgpack.packb(as_dict), type(msg))
+        assert err.value.reason.startswith(f"range:$.{name}"), (name, err.value.reason)
+
+
+def test_the_bounded_float_rule_finds_an_unbounded_field():
+    assert [n for m in I.ALL_MESSAGES for n in unbounded_fields(m)] == []
+
+    class Careless(Message, kw_only=True):
+        speed: float
+        gains: list[float] = []
+
+    assert unbounded_fields(Careless) == ["Careless.speed", "Careless.gains"]
+
+
+@pytest.mark.parametrize("payload, msg_type, field", [
+    ({"tick": 0, "t": 0.0, "mode": "analytic", "step_size": [1e9, 0.0, 0.0]}, I.WalkCommand, "step_size"),
+    ({"tick": 0, "t": 0.0, "mode": "analytic", "step_size": [0.3, 0.0, 0.0]}, I.WalkCommand, "step_size"),
+    ({"tick": 0, "t": 0.0, "impulse": 2.0, "direction": [0.0, 0.0]}, I.Push, "direction"),
+    ({"tick": 2**63 - 1, "t": 0.0, "impulse": 2.0}, I.Push, "tick"),
+    ({**msgspec.to_builtins(EXAMPLES[0]), "imu_quat": [0.1, 0.0, 0.0, 0.0]}, I.SensorFrame, "imu_quat"),
+])
+def test_values_that_decode_but_make_no_sense_are_invalid(payload, msg_type, field):
+    with pytest.raises(I.InvalidMessage) as err:
+        I.decode(msgpack.packb(payload), msg_type)
+    assert err.value.reason.startswith(f"range:$.{field}")
 
 
 def test_key_catalog():

@@ -174,6 +174,39 @@ def test_corrupt_model_folder_is_a_clear_error(tmp_path):
         store.load()
 
 
+def test_a_step_with_a_non_finite_value_teaches_nothing():
+    learner = WalkLearner(LearnerParams())
+    run_steps(learner, 8, 0.05, 0.2)
+    s = features(0.05, 0.2, 0.01, 0.0, "right", 0.1, (0.0, 0.0, 0.0), learner.params)
+    before, n_updates, refs = query(learner.models, s, learner.params), learner.n_updates, dict(learner.xi_ref)
+    samples = [features(0.05, 0.2, 0.0, 0.0, "left", 0.01 * i, (0.0, 0.0, 0.0), learner.params) for i in range(45)]
+    bad_sample = [*samples[:-1], features(float("nan"), 0.2, 0.0, 0.0, "left", 0.4, (0.0, 0.0, 0.0), learner.params)]
+    good_end = end(0.05, 0.2, 0.02, 0.1, 0.0, 0.0)
+    learner.step_end(bad_sample, good_end, end(0.0, 0.0, 0.05, 0.0, 0.11, 0.11))
+    learner.step_end(samples, end(0.05, float("inf"), 0.02, 0.1, 0.0, 0.0), end(0.0, 0.0, 0.05, 0.0, 0.11, 0.11))
+    assert learner.rejected_steps == 2
+    assert (query(learner.models, s, learner.params), learner.n_updates, learner.xi_ref) == (before, n_updates, refs)
+
+
+def test_a_learner_that_is_not_finite_is_never_saved_nor_loaded(tmp_path):
+    learner = WalkLearner(LearnerParams())
+    run_steps(learner, 8, 0.05, 0.2)
+    store = ModelStore(tmp_path)
+    folder = store.save(learner)
+    sub = learner.models["sagittal"].subs[0]
+    assert sub.n > 0
+    fields = sub.export()
+    name = sorted(fields)[0]
+    fields[name] = fields[name].copy()
+    fields[name].flat[0] = np.nan
+    sub.restore(sub.n, sub.n_pruned, fields)
+    with pytest.raises(ModelStoreError, match="not finite"):
+        store.save(learner)
+    learner.models["sagittal"].save(folder / "sagittal.lwpr")  # a NaN model on disk, as an old bug could leave it
+    with pytest.raises(ModelStoreError, match=f"not finite .*model sagittal, output 0, field {name}"):
+        store.load()
+
+
 def test_lateral_learner_mirrors_between_feet():
     learner = WalkLearner(LearnerParams(dimensions=("lateral",)))
     p = learner.params

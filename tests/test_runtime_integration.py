@@ -13,7 +13,7 @@ import msgspec
 import pytest
 import zenoh
 
-from interfaces import DecodeError, SensorFrame, StateEstimate, WalkCommand, decode, encode, keys
+from interfaces import DecodeError, InvalidMessage, SensorFrame, StateEstimate, WalkCommand, decode, encode, keys
 from orchestrator.stack import BusClient
 from services.runtime import Service
 
@@ -97,12 +97,15 @@ MISSING = object()
 
 
 def random_frame(rng: random.Random, tick: int) -> SensorFrame:
-    """A valid SensorFrame with arbitrary (finite) values, so a received frame identifies what was sent."""
-    def v(n: int) -> list[float]:
-        return [rng.uniform(-1e3, 1e3) for _ in range(n)]
+    """A valid SensorFrame with arbitrary values within its bounds, so a received frame identifies what was sent."""
+    def v(n: int, bound: float) -> list[float]:
+        return [rng.uniform(-bound, bound) for _ in range(n)]
 
-    return SensorFrame(tick=tick, t=tick * 0.01, episode=rng.randrange(1000), joint_pos=v(12), joint_vel=v(12),
-                       imu_quat=v(4), imu_gyro=v(3), imu_acc=v(3))
+    q = v(4, 1.0)
+    norm = sum(x * x for x in q) ** 0.5
+    return SensorFrame(tick=tick, t=tick * 0.01, episode=rng.randrange(1000), joint_pos=v(12, 3.0),
+                       joint_vel=v(12, 200.0), imu_quat=[x / norm for x in q], imu_gyro=v(3, 100.0),
+                       imu_acc=v(3, 1000.0))
 
 
 def malformed_payloads(rng: random.Random, n: int) -> list[bytes]:
@@ -157,9 +160,11 @@ def test_service_drops_and_counts_malformed_payloads(bus):
     key, n_bad, n_valid = keys.sensors(config.robot), 700, 70
     rng = random.Random(7)
     bad = malformed_payloads(rng, n_bad)
+    bad_errors = []
     for payload in bad:  # precondition: each one is malformed (by construction; checked against the codec)
-        with pytest.raises(DecodeError):
+        with pytest.raises(DecodeError) as err:
             decode(payload, SensorFrame)
+        bad_errors.append(err.value)
     valid = [random_frame(rng, k) for k in range(1, n_valid + 1)]
     sequence = [(None, p) for p in bad] + [(m, encode(m)) for m in valid[:-1]]
     rng.shuffle(sequence)
@@ -206,13 +211,17 @@ def test_service_drops_and_counts_malformed_payloads(bus):
         # (a) exactly the valid frames reached the handler: typed, equal, in order, nothing malformed
         assert all(type(m) is SensorFrame for m in received)
         assert received == [first, *[m for m, _ in sequence if m is not None]]
-        # (b) the health queryable counts every malformed payload, and nothing else, as a decode error
+        # (b) the health queryable counts every bad payload, and nothing else: a malformed one as a decode
+        # error, a well-formed one out of range (a negative tick or episode) as rejected, naming the field
         health = health_after(1 + n_valid)
         assert health is not None
-        assert health.decode_errors == {key: n_bad}
+        out_of_range = sum(isinstance(exc, InvalidMessage) for exc in bad_errors)
+        assert 0 < out_of_range < n_bad
+        assert health.decode_errors == {key: n_bad - out_of_range}
+        assert sum(health.rejected[key].values()) == out_of_range
+        assert set(health.rejected[key]) <= {"range:$.tick", "range:$.episode"}
         assert health.msgs_in == {key: 1 + n_bad + n_valid}
         assert health.handler_calls == 1 + n_valid and health.handler_errors == 0
-        assert health.tick == valid[-1].tick
         # (c) still alive and still handling valid frames after the garbage
         assert thread.is_alive() and "estimation" in admin.alive(config.robot)
         after = random_frame(rng, n_valid + 1)
@@ -220,7 +229,7 @@ def test_service_drops_and_counts_malformed_payloads(bus):
         wait_received(2 + n_valid)
         assert received[-1] == after
         health = health_after(2 + n_valid)
-        assert health.decode_errors == {key: n_bad} and health.handler_calls == 2 + n_valid
+        assert health.decode_errors == {key: n_bad - out_of_range} and health.handler_calls == 2 + n_valid
     finally:
         svc.stop()
         thread.join(timeout=5)

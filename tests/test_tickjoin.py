@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from services.runtime.tickjoin import RESTART_GAP, TickJoin
+from services.runtime.tickjoin import MAX_AHEAD, TickJoin
 
 
 def test_lockstep_waits_for_all_inputs_of_a_tick():
@@ -45,8 +45,31 @@ def test_required_subset_and_optional_inputs():
 def test_clock_restart_resets_the_join():
     j = TickJoin(("a",), trigger="a")
     j.offer("a", 1000, "x")
-    (ready,) = j.offer("a", 1000 - RESTART_GAP - 1, "y")
-    assert not ready.replay and ready.tick == 1000 - RESTART_GAP - 1
+    (ready,) = j.offer("a", 3, "y")  # a new plant counts from 0 again, even one that died young
+    assert not ready.replay and ready.tick == 3
+
+
+def test_a_tick_from_the_future_is_refused_in_lockstep():
+    j = TickJoin(("sensors",), trigger="sensors")
+    j.offer("sensors", 100, "s")
+    assert j.accepts(100 + MAX_AHEAD, now=0.0)
+    assert not j.accepts(100 + MAX_AHEAD + 1, now=1e6)  # lockstep: however long it waited
+    assert TickJoin(("sensors",), trigger="sensors").accepts(10**9, now=0.0)  # a join that never ran takes any
+
+
+def test_a_forged_first_tick_heals_at_the_next_real_one():
+    j = TickJoin(("sensors",), trigger="sensors")
+    j.offer("sensors", 10_050, "forged")
+    (ready,) = j.offer("sensors", 10_000, "real")  # behind the forged one: the clock restarts on it
+    assert ready.inputs == {"sensors": "real"}
+    assert [r.tick for r in j.offer("sensors", 10_001, "real")] == [10_001]
+
+
+def test_realtime_window_grows_with_the_wall_time_since_the_last_tick():
+    j = TickJoin(("sensors",), trigger="sensors", timing="realtime")
+    j.offer("sensors", 100, "s", now=50.0)
+    assert not j.accepts(100 + MAX_AHEAD + 50, now=50.1)  # 0.1 s allows 20 ticks more, not 50
+    assert j.accepts(100 + MAX_AHEAD + 50, now=50.3)  # a service paused 0.3 s sees the plant 30 ticks on
 
 
 def test_pending_buffer_is_bounded():

@@ -1,4 +1,5 @@
-"""`biped down`: stop the services and the router that `biped up` started."""
+"""`biped down`: stop the services and the router that `biped up` started (and the router's
+per-stack credentials that `biped up --secure` made in the run dir)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import argparse
 from pathlib import Path
 
 from orchestrator.stack import default_run_dir, stop_pid_file
+from services.runtime import security
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -18,5 +20,6 @@ def main(args: argparse.Namespace) -> int:
     stopped = [p.parent.name + "/" + p.stem for p in sorted(run_dir.glob("*/*.pid")) if stop_pid_file(p)]
     if not args.keep_router and stop_pid_file(run_dir / "router.pid"):
         stopped.append("router")
+        security.stack_credentials(run_dir).unlink(missing_ok=True)  # per-stack credentials end with their router
     print(f"down: stopped {', '.join(stopped) if stopped else 'nothing'}")
     return 0

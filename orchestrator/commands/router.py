@@ -1,21 +1,51 @@
-"""`biped router`: a Zenoh router on BIPED_ZENOH_CONNECT (default tcp/127.0.0.1:7447)."""
+"""`biped router`: a Zenoh router on BIPED_ZENOH_CONNECT (default tcp/127.0.0.1:7447).
+
+``--secure``: only the users of a credentials file may connect, each limited to its role
+(services/runtime/security.py): fresh per-stack credentials in ``<run dir>/credentials.txt``
+(mode 0600) unless ``--credentials FILE`` is given. BIPED_ZENOH_CREDENTIALS set: secure too.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import os
+import sys
+from pathlib import Path
 
+import zenoh
+
+from services.runtime import security
 from services.runtime.config import RuntimeConfig
 from services.runtime.router import run_router
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--listen", help="endpoint to listen on (default: BIPED_ZENOH_CONNECT)")
+    parser.add_argument("--secure", action="store_true",
+                        help="auth + per-role ACL, with fresh per-stack credentials unless BIPED_ZENOH_CREDENTIALS is set")
+    parser.add_argument("--credentials", metavar="FILE", help="use this credentials file (implies --secure)")
+    parser.add_argument("--run-dir", default=None, help="where --secure writes credentials.txt (default BIPED_RUN_DIR "
+                                                        "or runs/local)")
 
 
 def main(args: argparse.Namespace) -> int:
     config = RuntimeConfig.from_env()
     if args.listen:
-        config = RuntimeConfig(endpoints=(args.listen,), robot=config.robot, timing=config.timing, lease_ms=config.lease_ms)
-    print(f"biped router listening on {', '.join(config.endpoints)}", flush=True)
-    run_router(config)
+        config = dataclasses.replace(config, endpoints=(args.listen,))
+    try:
+        if args.credentials:
+            config = dataclasses.replace(config, credentials=Path(args.credentials))
+        elif args.secure and config.credentials is None:
+            run_dir = Path(args.run_dir or os.environ.get("BIPED_RUN_DIR", "runs/local"))
+            config = dataclasses.replace(config, credentials=security.write_credentials(security.stack_credentials(run_dir)))
+        if config.credentials is not None:
+            security.read_credentials(config.credentials)
+            print(f"biped router: secure, users of {config.credentials} (clients: "
+                  f"export BIPED_ZENOH_CREDENTIALS={config.credentials})", flush=True)
+        print(f"biped router listening on {', '.join(config.endpoints)}", flush=True)
+        run_router(config)
+    except (security.CredentialsError, zenoh.ZError) as exc:
+        print(f"biped router: {security.one_line(exc)}", file=sys.stderr)
+        return 2
     return 0

@@ -13,9 +13,13 @@ import logging
 import os
 import sys
 
+import zenoh
+
 from orchestrator.stack import PLANTS, SERVICES
 from services.runtime.config import RuntimeConfig
+from services.learning.store import ModelStoreError
 from services.runtime.params import ParamsError
+from services.runtime.security import CredentialsError
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -30,7 +34,12 @@ def main(args: argparse.Namespace) -> int:
     module = PLANTS[os.environ.get("BIPED_PLANT", "sim")] if args.name == "plant" else SERVICES[args.name]
     try:
         importlib.import_module(module).serve(config)
-    except ParamsError as exc:
+    except (ParamsError, ModelStoreError, CredentialsError) as exc:
         print(f"biped service {args.name}: {exc}", file=sys.stderr)
+        return 2
+    except zenoh.ZError as exc:
+        reason = str(exc).splitlines()[0].split(" at /")[0] if str(exc) else type(exc).__name__
+        print(f"biped service {args.name}: cannot open a session to {', '.join(config.endpoints)} "
+              f"(is a router up, are the credentials right?): {reason}", file=sys.stderr)
         return 2
     return 0

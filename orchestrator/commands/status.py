@@ -1,4 +1,9 @@
-"""`biped status`: which services of a robot are alive (liveliness), with their health."""
+"""`biped status`: which services of a robot are alive (liveliness), with their health.
+
+A service that handled ticks but none for STALLED_AFTER_S is shown ``stalled`` (a stack that
+stopped stepping: a dead or stuck peer upstream); messages dropped as malformed or rejected
+are counted in ``bad`` and listed per key and reason below the table.
+"""
 
 from __future__ import annotations
 
@@ -6,9 +11,19 @@ import argparse
 import json
 
 import msgspec
+import zenoh
 
 from orchestrator.stack import SERVICES, BusClient, endpoint_reachable
+from interfaces import ServiceHealth
 from services.runtime.config import RuntimeConfig
+from services.runtime.security import CredentialsError, one_line
+
+STALLED_AFTER_S = 2.0  # wall seconds without a handled tick
+
+
+def state_of(h: ServiceHealth) -> str:
+    """'stalled' if the service handled ticks once but none for STALLED_AFTER_S, else 'alive'."""
+    return "stalled" if h.since_last_tick_s > STALLED_AFTER_S else "alive"
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -21,7 +36,12 @@ def main(args: argparse.Namespace) -> int:
     if not endpoint_reachable(config.endpoints[0]):
         print(f"status: no router on {config.endpoints[0]}")
         return 1
-    client = BusClient(config)
+    try:  # as the orchestrator's user when BIPED_ZENOH_CREDENTIALS is set (services/runtime/security.py)
+        client = BusClient(config)
+    except (CredentialsError, zenoh.ZError) as exc:
+        hint = "" if config.secure else " (a secure router needs BIPED_ZENOH_CREDENTIALS)"
+        print(f"status: cannot log in on {config.endpoints[0]}: {one_line(exc)}{hint}")
+        return 1
     try:
         alive = client.alive(config.robot)
         health = {name: client.health(config.robot, name) for name in sorted(alive)}
@@ -29,19 +49,31 @@ def main(args: argparse.Namespace) -> int:
         client.close()
     if args.json:
         out = {"robot": config.robot, "alive": sorted(alive),
+               "stalled": sorted(k for k, v in health.items() if v is not None and state_of(v) == "stalled"),
                "health": {k: (msgspec.to_builtins(v) if v else None) for k, v in health.items()}}
         print(json.dumps(out))
         return 0
     print(f"robot {config.robot} on {config.endpoints[0]}")
-    print(f"{'service':<12} {'state':<6} {'tick':>8} {'in':>9} {'out':>9} {'bad':>5} {'p50 ms':>7} {'p99 ms':>7} {'miss':>5} {'uptime s':>9}")
+    print(f"{'service':<12} {'state':<7} {'tick':>8} {'in':>9} {'out':>9} {'bad':>5} {'p50 ms':>7} {'p99 ms':>7} {'miss':>5} {'uptime s':>9}")
     for name in sorted(set(SERVICES) | alive):
         h = health.get(name)
         if name not in alive:
-            print(f"{name:<12} {'down':<6}")
+            print(f"{name:<12} {'down':<7}")
         elif h is None:
-            print(f"{name:<12} {'alive':<6} (no health answer)")
+            print(f"{name:<12} {'alive':<7} (no health answer)")
         else:
-            print(f"{name:<12} {'alive':<6} {h.tick:>8} {sum(h.msgs_in.values()):>9} {sum(h.msgs_out.values()):>9} "
-                  f"{h.total_decode_errors:>5} {h.handler_p50_ms:>7.3f} {h.handler_p99_ms:>7.3f} "
+            print(f"{name:<12} {state_of(h):<7} {h.tick:>8} {sum(h.msgs_in.values()):>9} {sum(h.msgs_out.values()):>9} "
+                  f"{h.total_decode_errors + h.total_rejected:>5} {h.handler_p50_ms:>7.3f} {h.handler_p99_ms:>7.3f} "
                   f"{h.deadline_misses:>5} {h.uptime:>9.1f}")
+    for name, h in health.items():
+        if h is None:
+            continue
+        if state_of(h) == "stalled":
+            print(f"{name}: no tick handled for {h.since_last_tick_s:.1f} s (last {h.tick})")
+        for key, n in h.decode_errors.items():
+            print(f"{name}: {n} malformed on {key}")
+        for key, reasons in h.rejected.items():
+            print(f"{name}: rejected on {key}: " + ", ".join(f"{r} {n}" for r, n in sorted(reasons.items())))
+        for key, n in h.rejected_out.items():
+            print(f"{name}: {n} invalid outputs not published on {key}")
     return 0

@@ -8,8 +8,9 @@ direction          message         notes
 =================  ==============  =================================================
 robot -> gateway   SensorFrame     one datagram per control tick; republished on
                                    biped/<robot>/plant/sensors
-gateway -> robot   JointTargets    every JointTargets from the bus, to the address the
-                                   last valid SensorFrame came from (or BIPED_GATEWAY_ROBOT)
+gateway -> robot   JointTargets    every valid JointTargets from the bus (none out of range,
+                                   NaN or past a URDF limit), to the address the last
+                                   valid SensorFrame came from (or BIPED_GATEWAY_ROBOT)
 gateway -> robot   Reset           forwarded: the firmware goes to its standing pose
 =================  ==============  =================================================
 
@@ -33,6 +34,7 @@ import socket
 import threading
 
 from interfaces import DecodeError, FallEvent, JointTargets, Push, Reset, SensorFrame, decode, encode, keys
+from plant.shell import targets_problem
 from services.runtime import RuntimeConfig, Service
 
 log = logging.getLogger("biped.gateway")
@@ -72,7 +74,7 @@ def serve(config: RuntimeConfig) -> None:
             return
         if not fixed:
             peer["addr"] = addr
-        svc.last_tick, svc.last_t = frame.tick, frame.t
+        svc.mark_tick(frame.tick, frame.t)
         pub_sensors.put(frame)
         tilt = tilt_of(frame.imu_quat)
         if tilt > FALL_TILT and peer["fallen_episode"] != frame.episode:
@@ -100,7 +102,7 @@ def serve(config: RuntimeConfig) -> None:
             svc.post(lambda data=data, addr=addr: from_robot(data, addr))
 
     stopped = threading.Event()
-    svc.on(keys.joint_targets(robot), JointTargets, to_robot)
+    svc.on(keys.joint_targets(robot), JointTargets, to_robot, check=targets_problem)
     svc.on(keys.reset(robot), Reset, to_robot)
     svc.on(keys.push(robot), Push, on_push)
     receiver = threading.Thread(target=receive, daemon=True)

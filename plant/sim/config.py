@@ -32,3 +32,5 @@ class SimConfig(Params):
     fall_tilt: Positive = math.radians(45.0)
     fall_height_fraction: Fraction = 0.6
     max_speed: Positive = 100.0
+    #: the largest push the plant applies, N s (a larger one is refused: ``push_limit``)
+    max_push_impulse: Annotated[float, msgspec.Meta(gt=0.0, le=100.0)] = 20.0

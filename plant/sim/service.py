@@ -15,7 +15,7 @@ import os
 
 import numpy as np
 
-from interfaces import FallEvent, GroundTruth, Push, SensorFrame
+from interfaces import FallEvent, GroundTruth, Push, PushApplied, SensorFrame
 from plant.sim.biped_sim import BipedSim, standing_pose
 from plant.sim.config import SimConfig
 from plant.shell import serve_plant
@@ -23,6 +23,8 @@ from services.runtime import RuntimeConfig
 from services.runtime.params import section_from_env
 
 log = logging.getLogger("biped.plant")
+PUSH_HORIZON = 6000  # ticks (60 s): a push scheduled further ahead is refused (``tick_ahead``)
+MAX_QUEUED_PUSHES = 16  # pushes waiting for their tick; one more is refused (``push_queue_full``)
 
 class SimPlant:
     """BipedSim as a Plant (plant/interface.py): the bus messages of the simulation, no I/O of its own."""
@@ -36,6 +38,7 @@ class SimPlant:
         self.fell = False
         self._pending_reset: int | None = None
         self._pending_pushes: list[Push] = []
+        self._applied: list[PushApplied] = []
         self.late_pushes = 0  # pushes that arrived after their tick (they start at once)
 
     def _fresh_sim(self, seed: int) -> BipedSim:
@@ -53,13 +56,26 @@ class SimPlant:
     def request_reset(self, seed: int) -> None:
         self._pending_reset = seed
 
-    def request_push(self, push: Push) -> None:
-        """Queue a push; it starts on the first step at or after ``push.tick`` (a late one at once, logged)."""
+    def request_push(self, push: Push) -> str | None:
+        """Queue a push; it starts on the first step at or after ``push.tick`` (a late one at once, logged).
+        Refused (the reason returned): above ``max_push_impulse``, more than PUSH_HORIZON ticks ahead, or
+        MAX_QUEUED_PUSHES already waiting."""
+        if push.impulse > self.config.max_push_impulse:
+            return "push_limit"
+        if push.tick > self.tick + PUSH_HORIZON:
+            return "tick_ahead"
+        if len(self._pending_pushes) >= MAX_QUEUED_PUSHES:
+            return "push_queue_full"
         if push.tick < self.tick:
             self.late_pushes += 1
             log.warning("push %d for tick %d arrived at tick %d: applied late (%d so far)", push.push_id, push.tick,
                         self.tick, self.late_pushes)
         self._pending_pushes.append(push)
+        return None
+
+    def take_applied(self) -> list[PushApplied]:
+        applied, self._applied = self._applied, []
+        return applied
 
     def advance(self, targets: np.ndarray) -> FallEvent | None:
         """Step one control tick with ``targets``; apply a queued push/reset; return a new fall."""
@@ -67,9 +83,10 @@ class SimPlant:
         for p in due:
             self._pending_pushes.remove(p)
             d = np.array([p.direction[0], p.direction[1], 0.0])
-            norm = float(np.linalg.norm(d))
-            if norm > 0:
-                self.sim.push(d / norm * (p.impulse / p.duration), p.duration)
+            d /= np.linalg.norm(d)  # not zero: the Push message forbids it
+            self.sim.push(d * (p.impulse / p.duration), p.duration)
+            self._applied.append(PushApplied(tick=self.tick, t=self.t, push_id=p.push_id, impulse=p.impulse,
+                                             direction=d[:2].tolist(), duration=p.duration, episode=self.episode))
         self.sim.step(targets)
         self.tick += 1
         event = None

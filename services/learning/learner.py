@@ -43,6 +43,7 @@ off the control path and queries copies of its models.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Annotated, Literal
@@ -99,6 +100,13 @@ class Sample:
     capture_out: float = 0.0  # m, its outward component
 
 
+def all_finite(samples: list[Sample], *ends: G.StepEnd) -> bool:
+    """Whether every number of the samples and step ends is finite."""
+    values = [getattr(x, f.name) for x in (*samples, *ends) for f in dataclasses.fields(x)]
+    values = [v for v in values if isinstance(v, float)]
+    return bool(np.isfinite(values).all()) if values else True
+
+
 def features(pitch: float, pitch_rate: float, roll: float, roll_rate: float, support: str,
              time_in_step: float, command: tuple[float, float, float], params: LearnerParams,
              capture: tuple[float, float] = (0.0, 0.0)) -> Sample:
@@ -146,6 +154,7 @@ class WalkLearner:
         self.n_reference = {"sagittal": 0, "lateral": 0}  # steps that set each reference
         self.n_steps = 0
         self.n_updates = 0
+        self.rejected_steps = 0  # step ends refused for a non-finite value
 
     def _new_model(self, name: str) -> LWPR:
         p = self.params
@@ -160,7 +169,11 @@ class WalkLearner:
 
     # ------------------------------------------------------------------ learning
     def step_end(self, samples: list[Sample], sagittal: G.StepEnd, lateral: G.StepEnd) -> dict[str, float]:
-        """Apply the update rule for one finished step; return the gradients used."""
+        """Apply the update rule for one finished step; return the gradients used. A step with a value that
+        is not finite (in its samples or step ends) changes nothing and counts in ``rejected_steps``."""
+        if not all_finite(samples, sagittal, lateral):
+            self.rejected_steps += 1
+            return {}
         p, gp = self.params, self.params.gradient
         g_x, xi_x = G.step_gradient(sagittal, self.xi_ref["sagittal"], p.theta_source, gp)
         g_y, xi_y = G.step_gradient(lateral, self.xi_ref["lateral"], p.theta_source, gp)
@@ -188,6 +201,9 @@ class WalkLearner:
                 g = np.full(len(W), grads[name])
             grads[name] = float(np.mean(g))
             Y = np.clip(W + p.eta * g, -limits[name], limits[name])
+            if not np.isfinite(Y).all():  # clip keeps NaN: a model that answers NaN is not taught more of it
+                self.rejected_steps += 1
+                continue
             for x, y in zip(X, Y):
                 model.update(x, [y])
         self.n_updates += 1

@@ -14,6 +14,12 @@ models are loaded (a full-step update takes ~16 ms of CPU). At start the
 current saved version is loaded, so a crash loses at most the step being
 learned.
 
+If the update worker dies (kill -9, a crash), the service fails loudly within
+~0.2 s: an error line naming the worker's pid and exit code, its liveliness
+token withdrawn, exit status 1 (hard exit after ``WORKER_DEATH_GRACE_S`` if the
+dispatcher is stuck); the orchestrator then sees ``learning`` die. A learner
+that went on without its worker would be frozen silently.
+
 Parameters: the ``learner`` section of BIPED_PARAMS (LearnerParams;
 services/runtime/params.py); BIPED_LEARNING_DIR (model folder root, default
 runs/models; the robot's models in <dir>/<robot>).
@@ -28,6 +34,8 @@ import multiprocessing as mp
 import os
 import queue
 import threading
+import time
+import multiprocessing.connection
 from pathlib import Path
 from typing import NamedTuple
 
@@ -42,6 +50,7 @@ from services.runtime import RuntimeConfig, Service
 from services.runtime.params import section_from_env
 
 log = logging.getLogger("biped.learning")
+WORKER_DEATH_GRACE_S = 1.0  # s from the worker's death to a hard exit if the service has not stopped by then
 
 
 def model_dir(robot: str) -> Path:
@@ -115,6 +124,13 @@ class LearningNode:
         self._given_up: set[int] = set()
         self._next_seq = 0
         self._cond = threading.Condition()
+        self.failed: str | None = None  # why no update can come any more (the worker died): swaps stop waiting
+
+    def fail(self, reason: str) -> None:
+        """No update will be delivered any more: wake and stop every lockstep wait (thread-safe)."""
+        with self._cond:
+            self.failed = reason
+            self._cond.notify_all()
 
     def expect(self, job: UpdateJob) -> int:
         """Register a submitted update; returns its sequence number for ``deliver``. A step's update that
@@ -144,12 +160,17 @@ class LearningNode:
                 if seq not in self._delivered:
                     if not self.lockstep or seq in self._given_up:
                         return
-                    if not self._cond.wait_for(lambda: seq in self._delivered, timeout=self.wait_timeout):
+                    if self.failed is not None:
+                        return
+                    if not self._cond.wait_for(lambda: seq in self._delivered or self.failed is not None,
+                                               timeout=self.wait_timeout):
                         self._given_up.add(seq)
                         self.late_updates += 1
                         log.warning("update %d not delivered %.0f s after its due tick %d; going on without it",
                                     seq, self.wait_timeout, due)
                         return
+                if seq not in self._delivered:  # woken by fail()
+                    return
                 self._expected.popleft()
                 self._given_up.discard(seq)
                 self.models, self.n_updates = self._delivered.pop(seq)
@@ -238,7 +259,14 @@ def serve(config: RuntimeConfig) -> None:
 
     def swap_models() -> None:  # its own thread: loading files stays off the control path
         seq = 0
-        while (report := done.get()) is not None:
+        while True:
+            try:
+                report = done.get()
+            except Exception as exc:  # noqa: BLE001 - a worker killed mid-report leaves a torn message; its
+                log.warning("model reports ended: %s: %s", type(exc).__name__, exc)  # watcher stops the service
+                return
+            if report is None:
+                return
             folder, n_updates, _ = report
             try:
                 loaded = store.load(Path(folder))
@@ -252,15 +280,45 @@ def serve(config: RuntimeConfig) -> None:
             node.expect(job)
             jobs.put(job)
 
+    stopping = threading.Event()
+
+    def watch_worker() -> None:  # its own thread: the worker's death stops the service at once
+        while not stopping.is_set():
+            if mp.connection.wait([worker.sentinel], timeout=0.5):
+                break
+        else:
+            return
+        worker.join(timeout=0.1)
+        if stopping.is_set():
+            return
+        reason = f"learning update worker (pid {worker.pid}) died (exit {worker.exitcode})"
+        log.error("%s: the learner cannot learn any more; stopping the service", reason)
+        node.fail(reason)
+        svc.stop()
+        time.sleep(WORKER_DEATH_GRACE_S)
+        log.error("%s: the service did not stop in %.1f s; exiting", reason, WORKER_DEATH_GRACE_S)
+        logging.shutdown()
+        os._exit(1)
+
     threading.Thread(target=swap_models, daemon=True).start()
+    threading.Thread(target=watch_worker, name="worker-watch", daemon=True).start()
+    join = svc.on_tick({"state": (keys.state(robot), StateEstimate)},
+                       lambda tick, msgs: out.put(node.tick(msgs["state"], latched["command"])), trigger="state")
+
+    def event_problem(ev: StepEvent | FallEvent) -> str | None:
+        """An event far ahead of the estimates would schedule its update for a tick that does not come."""
+        return None if join.accepts(ev.tick, time.monotonic()) else "tick_ahead"
+
     svc.on(keys.command(robot), WalkCommand, lambda m: latched.__setitem__("command", m))
-    svc.on(keys.step(robot), StepEvent, lambda ev: submit(node.step_job(ev, latched["command"])))
-    svc.on(keys.fall(robot), FallEvent, lambda ev: submit(node.fall_job(ev, latched["command"])))
-    svc.on_tick({"state": (keys.state(robot), StateEstimate)},
-                lambda tick, msgs: out.put(node.tick(msgs["state"], latched["command"])), trigger="state")
+    svc.on(keys.step(robot), StepEvent, lambda ev: submit(node.step_job(ev, latched["command"])), check=event_problem)
+    svc.on(keys.fall(robot), FallEvent, lambda ev: submit(node.fall_job(ev, latched["command"])), check=event_problem)
     try:
         svc.run()
     finally:
+        if node.failed is None:
+            stopping.set()
         jobs.put(None)
         done.put(None)
         worker.join(timeout=2)
+    if node.failed is not None:
+        raise SystemExit(f"biped service learning: {node.failed}")

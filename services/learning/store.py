@@ -11,9 +11,12 @@ the previous complete version in place. The last ``KEEP`` versions are kept.
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 from pathlib import Path
+
+import numpy as np
 
 from services.learning.learner import DIMENSIONS, WalkLearner
 from services.learning.lwpr import LWPR, LWPRFileError
@@ -27,6 +30,22 @@ class ModelStoreError(Exception):
     """A model folder that cannot be read: names the path and the problem."""
 
 
+def not_finite(models: dict[str, LWPR], state: dict) -> str | None:
+    """Where a learner (its models and its state: references) holds NaN or inf, or None."""
+    for axis, value in state.get("xi_ref", {}).items():
+        if not math.isfinite(value):
+            return f"reference {axis} = {value}"
+    for name, model in models.items():
+        for k, sub in enumerate(model.subs):
+            for field, values in sub.export().items():
+                if not np.isfinite(values).all():
+                    return f"model {name}, output {k}, field {field}"
+        for label, values in (("norm_in", model.norm_in), ("norm_out", model.norm_out)):
+            if not np.isfinite(values).all():
+                return f"model {name}, {label}"
+    return None
+
+
 class ModelStore:
     def __init__(self, directory: Path) -> None:
         self.dir = Path(directory)
@@ -38,7 +57,11 @@ class ModelStore:
         return link.resolve() if link.is_symlink() and link.resolve().is_dir() else None
 
     def save(self, learner: WalkLearner) -> Path:
-        """Write a new version and make it current; return its folder."""
+        """Write a new version and make it current; return its folder. A model that is not finite is never
+        saved (ModelStoreError)."""
+        problem = not_finite(learner.models, learner.state())
+        if problem:
+            raise ModelStoreError(f"{self.dir}: refusing to save a learner that is not finite ({problem})")
         version = learner.n_updates
         final = self.dir / f"v{version:08d}"
         tmp = self.dir / f".tmp-v{version:08d}-{os.getpid()}"
@@ -74,6 +97,9 @@ class ModelStore:
             models = {name: LWPR.load(folder / f"{name}.lwpr") for name in DIMENSIONS}
         except LWPRFileError as exc:
             raise ModelStoreError(str(exc)) from None
+        problem = not_finite(models, meta)
+        if problem:
+            raise ModelStoreError(f"{folder}: the saved learner is not finite ({problem}); not loaded")
         return meta, models
 
     def restore_into(self, learner: WalkLearner) -> bool:

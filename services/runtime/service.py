@@ -10,8 +10,13 @@ A service is a pure core plus a few lines that wire it to the bus::
 Threading: Zenoh delivers samples on its own threads; they only enqueue the
 raw bytes. One dispatcher thread (the one calling ``run``) decodes, joins and
 calls the handlers, so service code is single-threaded and needs no locks.
-A malformed message is counted per key, logged at most once per 5 s per key,
-and dropped. The liveliness token ``biped/<robot>/alive/<service>`` exists
+
+Nothing that makes no sense reaches a handler: a malformed message (``decode_errors``)
+and one that decodes but breaks its physical bounds (``rejected``, reason ``range:<field>``),
+a joined input whose tick is far ahead of the service's clock (``tick_ahead``,
+tickjoin.TickJoin.accepts) or one its consumer's ``check`` refuses (the check's reason)
+are counted per key and reason, logged at most once per 5 s per key, and dropped. An
+output that breaks the same rules is not published (``rejected_out``). The liveliness token ``biped/<robot>/alive/<service>`` exists
 while the service runs; ``biped/<robot>/<service>/health`` answers ServiceHealth.
 """
 
@@ -28,7 +33,7 @@ from typing import Any, Callable
 
 import zenoh
 
-from interfaces import DecodeError, Message, ServiceHealth, decode, encode, keys
+from interfaces import DecodeError, InvalidMessage, Message, ServiceHealth, decode, encode, keys
 from services.runtime.config import RuntimeConfig
 from services.runtime.stats import LatencyWindow
 from services.runtime.tickjoin import Ready, TickJoin
@@ -37,6 +42,8 @@ log = logging.getLogger("biped.runtime")
 
 Handler = Callable[[Any], None]
 TickHandler = Callable[[int, dict[str, Any]], None]
+#: a consumer's check of a decoded message: the reason to reject it, or None to accept
+Check = Callable[[Any], "str | None"]
 LOG_EVERY_S = 5.0
 
 
@@ -48,10 +55,18 @@ class Publisher:
         self._service = service
         self._zpub = service.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
 
-    def put(self, msg: Message) -> None:
-        self._zpub.put(encode(msg))
+    def put(self, msg: Message) -> bool:
+        """Publish ``msg`` unless it breaks its message's rules (then count it and return False)."""
+        payload = encode(msg)
+        try:
+            decode(payload, type(msg))
+        except DecodeError as exc:
+            self._service.reject_output(self.key, exc)
+            return False
+        self._zpub.put(payload)
         self._service.count_out(self.key)
         self._service.record_output(self, msg)
+        return True
 
 
 class _Join:
@@ -69,7 +84,7 @@ class Service:
         self.name = name
         self.robot = self.config.robot
         self.timing = self.config.timing
-        self.session = zenoh.open(self.config.zenoh_config("client"))
+        self.session = zenoh.open(self.config.zenoh_config("client", role=name))
         self._queue: queue.SimpleQueue[tuple[Callable[[bytes], None], bytes] | None] = queue.SimpleQueue()
         self._stop = threading.Event()
         self._started = time.monotonic()
@@ -80,12 +95,15 @@ class Service:
         self.msgs_in: collections.Counter[str] = collections.Counter()
         self.msgs_out: collections.Counter[str] = collections.Counter()
         self.decode_errors: collections.Counter[str] = collections.Counter()
+        self.rejected: dict[str, collections.Counter[str]] = collections.defaultdict(collections.Counter)
+        self.rejected_out: collections.Counter[str] = collections.Counter()
         self._last_error_log: dict[str, float] = {}
         self.latency = LatencyWindow()
         self.handler_errors = 0
         self.deadline_misses = 0  # a shell's own misses (e.g. a realtime plant without fresh targets)
         self.last_tick = 0
         self.last_t = 0.0
+        self._last_tick_wall: float | None = None  # monotonic time of the last handled tick
         self._token: zenoh.LivelinessToken | None = None  # declared by run(): alive = subscribed and dispatching
         self._health = self.session.declare_queryable(keys.health(self.robot, name), self._answer_health)
 
@@ -93,11 +111,11 @@ class Service:
     def publisher(self, key: str) -> Publisher:
         return Publisher(self, key)
 
-    def on(self, key: str, msg_type: type[Message], handler: Handler) -> None:
-        """Call ``handler(msg)`` for every valid message on ``key``."""
+    def on(self, key: str, msg_type: type[Message], handler: Handler, check: Check | None = None) -> None:
+        """Call ``handler(msg)`` for every valid message on ``key`` that ``check`` (if given) accepts."""
 
         def deliver(payload: bytes) -> None:
-            msg = self._decode(key, payload, msg_type)
+            msg = self._decode(key, payload, msg_type, check)
             if msg is not None:
                 self._timed(handler, msg)
 
@@ -110,12 +128,14 @@ class Service:
         *,
         trigger: str,
         required: list[str] | None = None,
+        checks: dict[str, Check] | None = None,
     ) -> TickJoin:
-        """Call ``handler(tick, {name: msg})`` once per tick, joined as in tickjoin.TickJoin."""
+        """Call ``handler(tick, {name: msg})`` once per tick, joined as in tickjoin.TickJoin; ``checks`` maps
+        an input name to its consumer's check."""
         join = _Join(TickJoin(tuple(inputs), trigger, self.timing, required=frozenset(required or inputs)), handler)
         self._joins.append(join)
         for name, (key, msg_type) in inputs.items():
-            self._subscribe(key, self._join_deliverer(join, name, key, msg_type))
+            self._subscribe(key, self._join_deliverer(join, name, key, msg_type, (checks or {}).get(name)))
         return join.join
 
     def post(self, callback: Callable[[], None]) -> None:
@@ -126,12 +146,17 @@ class Service:
         """Call ``callback()`` on the dispatcher thread every ``period`` s of wall time."""
         self._timers.append([time.monotonic() + period, period, callback])
 
-    def _join_deliverer(self, join: _Join, name: str, key: str, msg_type: type[Message]) -> Callable[[bytes], None]:
+    def _join_deliverer(self, join: _Join, name: str, key: str, msg_type: type[Message],
+                        check: Check | None) -> Callable[[bytes], None]:
         def deliver(payload: bytes) -> None:
-            msg = self._decode(key, payload, msg_type)
+            msg = self._decode(key, payload, msg_type, check)
             if msg is None:
                 return
-            for ready in join.join.offer(name, msg.tick, msg):
+            now = time.monotonic()
+            if not join.join.accepts(msg.tick, now):
+                self.reject(key, "tick_ahead", f"tick {msg.tick}, {join.join.last_tick} handled last")
+                return
+            for ready in join.join.offer(name, msg.tick, msg, now):
                 self._run_ready(join, ready)
 
         return deliver
@@ -142,10 +167,16 @@ class Service:
                 pub.put(msg)
             return
         self._recording = []
+        self.mark_tick(ready.tick, ready.inputs[join.join.trigger].t)
         try:
             self._timed(join.handler, ready.tick, ready.inputs)
         finally:
             join.last_outputs, self._recording = self._recording, None
+
+    def mark_tick(self, tick: int, t: float) -> None:
+        """The service handled ``tick`` (plant time ``t``, s): its clock for health and stall detection."""
+        self.last_tick, self.last_t = tick, t
+        self._last_tick_wall = time.monotonic()
 
     def _subscribe(self, key: str, deliver: Callable[[bytes], None]) -> None:
         q = self._queue
@@ -155,20 +186,40 @@ class Service:
 
         self._subscribers.append(self.session.declare_subscriber(key, on_sample))
 
-    def _decode(self, key: str, payload: bytes, msg_type: type[Message]) -> Message | None:
+    def _decode(self, key: str, payload: bytes, msg_type: type[Message], check: Check | None = None) -> Message | None:
         self.msgs_in[key] += 1
         try:
             msg = decode(payload, msg_type)
+        except InvalidMessage as exc:
+            self.reject(key, exc.reason, str(exc))
+            return None
         except DecodeError as exc:
             self.decode_errors[key] += 1
-            now = time.monotonic()
-            if now - self._last_error_log.get(key, -LOG_EVERY_S) >= LOG_EVERY_S:
-                self._last_error_log[key] = now
-                log.warning("%s: dropped malformed message on %s (%d so far): %s",
-                            self.name, key, self.decode_errors[key], exc)
+            self._log_rate_limited(key, "dropped malformed message on %s (%d so far): %s", key,
+                                   self.decode_errors[key], exc)
             return None
-        self.last_tick, self.last_t = msg.tick, msg.t
+        reason = check(msg) if check is not None else None
+        if reason is not None:
+            self.reject(key, reason, "")
+            return None
         return msg
+
+    def reject(self, key: str, reason: str, detail: str) -> None:
+        """Count and drop a message on ``key`` that decoded but makes no sense."""
+        self.rejected[key][reason] += 1
+        self._log_rate_limited(key, "rejected a message on %s (%s; %d so far): %s", key, reason,
+                               sum(self.rejected[key].values()), detail)
+
+    def reject_output(self, key: str, exc: DecodeError) -> None:
+        self.rejected_out[key] += 1
+        self._log_rate_limited("out:" + key, "did not publish an invalid output on %s (%d so far): %s", key,
+                               self.rejected_out[key], exc)
+
+    def _log_rate_limited(self, what: str, fmt: str, *args: Any) -> None:
+        now = time.monotonic()
+        if now - self._last_error_log.get(what, -LOG_EVERY_S) >= LOG_EVERY_S:
+            self._last_error_log[what] = now
+            log.warning("%s: " + fmt, self.name, *args)
 
     def _timed(self, fn: Callable[..., None], *args: Any) -> None:
         start = time.perf_counter()
@@ -200,6 +251,9 @@ class Service:
             tick=self.last_tick, t=self.last_t, service=self.name, robot=self.robot, pid=os.getpid(),
             uptime=time.monotonic() - self._started, mode=self.timing,
             msgs_in=dict(self.msgs_in), msgs_out=dict(self.msgs_out), decode_errors=dict(self.decode_errors),
+            rejected={key: dict(reasons) for key, reasons in self.rejected.items()},
+            rejected_out=dict(self.rejected_out),
+            since_last_tick_s=0.0 if self._last_tick_wall is None else time.monotonic() - self._last_tick_wall,
             handler_p50_ms=p50, handler_p99_ms=p99, handler_max_ms=pmax, handler_calls=self.latency.calls,
             deadline_misses=misses, handler_errors=self.handler_errors,
         )

@@ -8,13 +8,20 @@ lockstep
     incomplete at that point can never complete and are dropped (``dropped``).
     A trigger for the tick just handled is a *replay* (the plant re-sent a tick
     nobody answered); the service then re-publishes its outputs of that tick.
-    A trigger far behind the last handled tick means the tick clock restarted
-    (a new plant): the join starts over.
+    A trigger behind the last handled tick means the tick clock restarted (a new
+    plant; the trigger has one publisher, whose messages arrive in order): the join
+    starts over.
 realtime
     The handler runs on every trigger with the latest message of each other
     input; an input whose latest tick is older than the trigger's is *late*
     (``late``, the deadline misses), an input never received is missing and the
     tick is skipped (``dropped``).
+
+Ticks from the future: ``accepts`` refuses a tick more than ``max_ahead`` ticks past the
+last handled one (lockstep: the plant waits for every tick, so its clock cannot jump; in
+realtime the allowance grows by twice the real-time rate with the wall time since the last
+handled tick). A refused message never enters the join, so one message with a forged tick
+cannot make the join wait for a tick that never comes.
 """
 
 from __future__ import annotations
@@ -22,7 +29,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Literal
 
-RESTART_GAP = 100  # ticks: a trigger this far behind the last handled tick restarts the join
+from interfaces.robot import CONTROL_DT
+
+MAX_AHEAD = 10  # ticks a message may be ahead of the last handled tick (plus, in realtime, the time since)
 
 
 @dataclass
@@ -42,8 +51,10 @@ class TickJoin:
     max_pending: int = 64
     required: frozenset[str] = frozenset()
     last_tick: int = -1
+    max_ahead: int = MAX_AHEAD
     late: int = 0
     dropped: int = 0
+    last_wall: float = 0.0  # wall time (s, the caller's clock) of the last handled tick
     _pending: dict[int, dict[str, Any]] = field(default_factory=dict)
     _latest: dict[str, tuple[int, Any]] = field(default_factory=dict)
 
@@ -60,15 +71,24 @@ class TickJoin:
             raise ValueError(f"unknown inputs {sorted(unknown)}")
         self.required = names
 
-    def offer(self, name: str, tick: int, msg: Any) -> list[Ready]:
-        """Add one message; return the ticks that became ready, oldest first."""
+    def accepts(self, tick: int, now: float) -> bool:
+        """Whether a message of ``tick`` arriving at wall time ``now`` (s) is within the window (module docstring)."""
+        if self.last_tick < 0:
+            return True
+        allowance = self.max_ahead
+        if self.timing == "realtime":
+            allowance += int(2.0 * max(0.0, now - self.last_wall) / CONTROL_DT)
+        return tick <= self.last_tick + allowance
+
+    def offer(self, name: str, tick: int, msg: Any, now: float = 0.0) -> list[Ready]:
+        """Add one message (received at wall time ``now``, s); return the ticks that became ready, oldest first."""
         if name not in self.inputs:
             raise ValueError(f"unknown input {name!r}")
-        if name == self.trigger and tick < self.last_tick - RESTART_GAP:
+        if name == self.trigger and tick < self.last_tick:
             self._restart()
         self._latest[name] = (tick, msg)
         if self.timing == "realtime":
-            return self._offer_realtime(name, tick)
+            return self._offer_realtime(name, tick, now)
         if tick <= self.last_tick:
             if name == self.trigger and tick == self.last_tick:
                 return [Ready(tick, {}, replay=True)]
@@ -84,10 +104,10 @@ class TickJoin:
             del self._pending[old]
             self.dropped += 1
         del self._pending[tick]
-        self.last_tick = tick
+        self.last_tick, self.last_wall = tick, now
         return [Ready(tick, slot)]
 
-    def _offer_realtime(self, name: str, tick: int) -> list[Ready]:
+    def _offer_realtime(self, name: str, tick: int, now: float) -> list[Ready]:
         if name != self.trigger:
             return []
         inputs: dict[str, Any] = {}
@@ -101,7 +121,7 @@ class TickJoin:
             if other in self.required and other_tick < tick:
                 self.late += 1
             inputs[other] = other_msg
-        self.last_tick = tick
+        self.last_tick, self.last_wall = tick, now
         return [Ready(tick, inputs)]
 
     def _restart(self) -> None:
