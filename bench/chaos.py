@@ -1,5 +1,6 @@
-"""Chaos: a small open-loop campaign on service processes while each process of worker 0's stack and the
-router is killed (SIGKILL) and stopped (SIGSTOP for ``--stop-s`` s, then SIGCONT) in turn.
+"""Chaos: a small campaign on service processes while each process of worker 0's stack (by default the
+learned mode's: estimation, analytic, learning, motion, plant) and the router is killed (SIGKILL) and
+stopped (SIGSTOP for ``--stop-s`` s, then SIGCONT) in turn.
 
 One fault at a time, each after a valid push has been stored since the last one (the stack is back
 and measuring). The campaign runs on its own router on a free 127.0.0.1 port, in a temporary folder.
@@ -12,8 +13,8 @@ Result::
 
 ``detected_s``: from the signal to the first StackFailure logged by a worker (s).
 
-    biped bench chaos --json                    # motion, plant, router x (kill, stop); 24 pushes, 1 worker
-    biped bench chaos --faults kill --targets motion --pushes 4 --json   # the smallest setting
+    biped bench chaos --json                    # every process of a learned stack x (kill, stop); 36 pushes
+    biped bench chaos --mode open_loop --faults kill --targets motion --pushes 4 --json   # the smallest setting
 """
 
 from __future__ import annotations
@@ -31,10 +32,12 @@ import threading
 import time
 from pathlib import Path
 
+from interfaces import MODES, mode_services
+
 SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP}
 CAMPAIGN = """
 name = "chaos"
-modes = ["open_loop"]
+modes = ["{mode}"]
 seed = 5
 workers = {workers}
 [walk]
@@ -49,10 +52,12 @@ jitter = 0.4
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--pushes", type=int, default=24, help="planned pushes (default %(default)s)")
+    parser.add_argument("--mode", choices=MODES, default="learned", help="controller mode of the campaign "
+                        "(default %(default)s: all five services)")
+    parser.add_argument("--pushes", type=int, default=36, help="planned pushes (default %(default)s)")
     parser.add_argument("--workers", type=int, default=1, help="parallel stacks; faults hit worker 0's")
-    parser.add_argument("--targets", default="motion,plant,router", help="comma-separated: services of "
-                        "open_loop and/or router (default %(default)s)")
+    parser.add_argument("--targets", default="all", help="comma-separated: services of the mode and/or router "
+                        "(default %(default)s: every service of the mode, then the router)")
     parser.add_argument("--faults", default="kill,stop", help="comma-separated: kill (SIGKILL), stop (SIGSTOP)")
     parser.add_argument("--stop-s", type=float, default=3.0, help="s between SIGSTOP and SIGCONT")
     parser.add_argument("--timeout", type=float, default=600.0, help="s for the whole run")
@@ -104,14 +109,17 @@ def run(args: argparse.Namespace) -> dict:
     from orchestrator.results import ResultStore
     from services.runtime.config import RuntimeConfig
 
-    targets = [t for t in args.targets.split(",") if t]
+    every = [*mode_services(args.mode), "router"]
+    targets = every if args.targets == "all" else [t for t in args.targets.split(",") if t]
+    if set(targets) - set(every):
+        raise SystemExit(f"biped bench chaos: --targets: {sorted(set(targets) - set(every))} not in {every}")
     faults = [(t, f) for f in args.faults.split(",") if f for t in targets]
     unknown = {f for _, f in faults} - set(SIGNALS)
     if unknown:
         raise SystemExit(f"biped bench chaos: --faults: unknown {sorted(unknown)}; known: {sorted(SIGNALS)}")
     tmp = Path(tempfile.mkdtemp(prefix="biped-chaos-"))
     path, out = tmp / "chaos.toml", tmp / "out"
-    path.write_text(CAMPAIGN.format(workers=args.workers, pushes=args.pushes))
+    path.write_text(CAMPAIGN.format(mode=args.mode, workers=args.workers, pushes=args.pushes))
     c, _ = campaign_file.load(path)
     planned = campaign_file.plan(c)
     config = RuntimeConfig(endpoints=(f"tcp/127.0.0.1:{_free_port()}",))

@@ -395,8 +395,8 @@ def test_kill9_of_a_service_in_a_campaign_is_named_within_2s_and_the_rest_measur
 
 # ------------------------------------------------------------------ the chaos bench, smallest setting (~20 s)
 def test_chaos_bench_smallest_setting(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "bench", "chaos", "--faults", "kill", "--targets",
-                           "motion", "--pushes", "4", "--timeout", "120", "--json"],
+    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "bench", "chaos", "--mode", "open_loop",
+                           "--faults", "kill", "--targets", "motion", "--pushes", "4", "--timeout", "120", "--json"],
                           capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr[-3000:]
     r = json.loads(proc.stdout.strip().splitlines()[-1])
