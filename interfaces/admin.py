@@ -24,6 +24,9 @@ class ServiceHealth(Message, kw_only=True):
     rejected_out      outputs the service did not publish because they broke the same rules, per key
     since_last_tick_s wall time since the service last handled a tick (joined inputs), s; 0 before
                       the first; a running stack whose services show this growing is stalled
+    tick_rate         ticks handled per wall second over the last 2 s (100 = real time)
+    info              what the service says of itself, e.g. the plant: plant (sim | gateway),
+                      state (upright | fallen), episode
     handler_p50_ms, handler_p99_ms, handler_max_ms
                       handler latency over the recent window (last 4096 calls), ms
     handler_calls     handler invocations since start
@@ -43,6 +46,8 @@ class ServiceHealth(Message, kw_only=True):
     rejected: dict[str, dict[str, int]] = msgspec.field(default_factory=dict)
     rejected_out: dict[str, int] = msgspec.field(default_factory=dict)
     since_last_tick_s: bounded(0.0, 1e10, "s") = 0.0
+    tick_rate: bounded(0.0, 1e7, "ticks/s") = 0.0
+    info: dict[str, str] = msgspec.field(default_factory=dict)
     handler_p50_ms: bounded(0.0, 1e10, "ms") = 0.0
     handler_p99_ms: bounded(0.0, 1e10, "ms") = 0.0
     handler_max_ms: bounded(0.0, 1e10, "ms") = 0.0

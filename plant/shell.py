@@ -38,8 +38,9 @@ def targets_problem(msg: JointTargets) -> str | None:
     return None
 
 
-def serve_plant(plant: Plant, config: RuntimeConfig) -> None:
-    """Run ``plant`` as the robot's `plant` service until stopped (module docstring)."""
+def serve_plant(plant: Plant, config: RuntimeConfig, kind: str) -> None:
+    """Run ``plant`` as the robot's `plant` service until stopped (module docstring); ``kind`` names it in
+    health (``info["plant"]``)."""
     svc = Service("plant", config=config)
     robot = svc.robot
     pub_sensors, pub_truth, pub_fall, pub_applied = (svc.publisher(k(robot)) for k in (
@@ -52,6 +53,7 @@ def serve_plant(plant: Plant, config: RuntimeConfig) -> None:
             svc.reject(keys.push(robot), reason, f"push {push.push_id} ({push.impulse} N s at tick {push.tick})")
 
     svc.on(keys.push(robot), Push, on_push)
+    svc.info.update(plant=kind, state="upright", episode=str(plant.episode))
     frame = plant.sensor_frame()
 
     def publish_tick() -> None:
@@ -61,12 +63,16 @@ def serve_plant(plant: Plant, config: RuntimeConfig) -> None:
         pub_sensors.put(frame)
 
     def step(targets: np.ndarray) -> None:
+        episode = plant.episode
         event = plant.advance(targets)
         svc.mark_tick(plant.tick, plant.t)
+        if plant.episode != episode:
+            svc.info.update(state="upright", episode=str(plant.episode))
         for applied in plant.take_applied():
             pub_applied.put(applied)
         if event is not None:
             log.info("fall: %s (%s)", event.reason, event.detail)
+            svc.info["state"] = "fallen"
             pub_fall.put(event)
         publish_tick()
 

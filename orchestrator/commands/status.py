@@ -15,6 +15,7 @@ import zenoh
 
 from orchestrator.stack import SERVICES, BusClient, endpoint_reachable
 from interfaces import ServiceHealth
+from interfaces.robot import CONTROL_DT
 from services.runtime.config import RuntimeConfig
 from services.runtime.security import CredentialsError, one_line
 
@@ -65,6 +66,12 @@ def main(args: argparse.Namespace) -> int:
             print(f"{name:<12} {state_of(h):<7} {h.tick:>8} {sum(h.msgs_in.values()):>9} {sum(h.msgs_out.values()):>9} "
                   f"{h.total_decode_errors + h.total_rejected:>5} {h.handler_p50_ms:>7.3f} {h.handler_p99_ms:>7.3f} "
                   f"{h.deadline_misses:>5} {h.uptime:>9.1f}")
+    plant = health.get("plant")
+    if plant is not None:
+        rate = plant.tick_rate
+        print(f"plant: {plant.info.get('plant', '?')}, {plant.info.get('state', '?')}, episode "
+              f"{plant.info.get('episode', '?')}, {rate:.0f} ticks/s ({rate * CONTROL_DT:.2f}x real time), "
+              f"{plant.deadline_misses} deadline misses")
     for name, h in health.items():
         if h is None:
             continue

@@ -63,6 +63,7 @@ def serve(config: RuntimeConfig) -> None:
     fixed = os.environ.get("BIPED_GATEWAY_ROBOT")
     peer = {"addr": _address(fixed) if fixed else None, "fallen_episode": -1, "pushes_ignored": 0}
     pub_sensors, pub_fall = svc.publisher(keys.sensors(robot)), svc.publisher(keys.fall(robot))
+    svc.info.update(plant="gateway", state="no robot yet", episode="")
 
     def from_robot(data: bytes, addr: tuple[str, int]) -> None:
         svc.msgs_in[UDP_KEY] += 1
@@ -75,10 +76,13 @@ def serve(config: RuntimeConfig) -> None:
         if not fixed:
             peer["addr"] = addr
         svc.mark_tick(frame.tick, frame.t)
+        if svc.info["episode"] != str(frame.episode):
+            svc.info.update(state="upright", episode=str(frame.episode))
         pub_sensors.put(frame)
         tilt = tilt_of(frame.imu_quat)
         if tilt > FALL_TILT and peer["fallen_episode"] != frame.episode:
             peer["fallen_episode"] = frame.episode
+            svc.info["state"] = "fallen"
             pub_fall.put(FallEvent(tick=frame.tick, t=frame.t, reason="tilt", tilt=tilt, episode=frame.episode,
                                    detail=f"IMU tilt {math.degrees(tilt):.1f} deg"))
 

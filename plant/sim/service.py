@@ -125,4 +125,5 @@ class SimPlant:
 
 
 def serve(config: RuntimeConfig) -> None:
-    serve_plant(SimPlant(section_from_env("sim", SimConfig), int(os.environ.get("BIPED_SEED", "0"))), config)
+    plant = SimPlant(section_from_env("sim", SimConfig), int(os.environ.get("BIPED_SEED", "0")))
+    serve_plant(plant, config, kind="sim")

@@ -45,6 +45,7 @@ TickHandler = Callable[[int, dict[str, Any]], None]
 #: a consumer's check of a decoded message: the reason to reject it, or None to accept
 Check = Callable[[Any], "str | None"]
 LOG_EVERY_S = 5.0
+RATE_WINDOW_S = 2.0  # wall s over which health's tick_rate counts handled ticks
 
 
 class Publisher:
@@ -104,6 +105,8 @@ class Service:
         self.last_tick = 0
         self.last_t = 0.0
         self._last_tick_wall: float | None = None  # monotonic time of the last handled tick
+        self._tick_walls: collections.deque[float] = collections.deque(maxlen=20_000)  # for tick_rate
+        self.info: dict[str, str] = {}  # what the shell says of itself in health (e.g. the plant's kind)
         self._token: zenoh.LivelinessToken | None = None  # declared by run(): alive = subscribed and dispatching
         self._health = self.session.declare_queryable(keys.health(self.robot, name), self._answer_health)
 
@@ -177,6 +180,14 @@ class Service:
         """The service handled ``tick`` (plant time ``t``, s): its clock for health and stall detection."""
         self.last_tick, self.last_t = tick, t
         self._last_tick_wall = time.monotonic()
+        self._tick_walls.append(self._last_tick_wall)
+
+    def tick_rate(self, window_s: float = RATE_WINDOW_S) -> float:
+        """Ticks handled per wall second over the last ``window_s`` s."""
+        now, walls = time.monotonic(), self._tick_walls
+        while walls and walls[0] < now - window_s:
+            walls.popleft()
+        return len(walls) / window_s
 
     def _subscribe(self, key: str, deliver: Callable[[bytes], None]) -> None:
         q = self._queue
@@ -254,6 +265,7 @@ class Service:
             rejected={key: dict(reasons) for key, reasons in self.rejected.items()},
             rejected_out=dict(self.rejected_out),
             since_last_tick_s=0.0 if self._last_tick_wall is None else time.monotonic() - self._last_tick_wall,
+            tick_rate=self.tick_rate(), info=dict(self.info),
             handler_p50_ms=p50, handler_p99_ms=p99, handler_max_ms=pmax, handler_calls=self.latency.calls,
             deadline_misses=misses, handler_errors=self.handler_errors,
         )
