@@ -90,13 +90,11 @@ class RobotLink:
 
 
 class Liveliness:
-    """Tracks which services of a robot are alive; remembers the first one that vanished (``lost``) and
-    when (``lost_at``, time.monotonic() s)."""
+    """Tracks which services of a robot are alive; remembers the first one that vanished (``lost``)."""
 
     def __init__(self, session: zenoh.Session, robot: str) -> None:
         self.alive: set[str] = set()
         self.lost: str | None = None
-        self.lost_at: float | None = None
         self._sub = session.liveliness().declare_subscriber(keys.alive_all(robot), self._on_sample, history=True)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
@@ -105,14 +103,11 @@ class Liveliness:
             self.alive.add(name)
         else:
             self.alive.discard(name)
-            if self.lost is None:
-                import time  # here: this class is the only user in this module
-
-                self.lost, self.lost_at = name, time.monotonic()
+            self.lost = self.lost or name
 
     def reset(self) -> None:
         """Forget the vanished service (after a stack restart)."""
-        self.lost = self.lost_at = None
+        self.lost = None
 
     def close(self) -> None:
         self._sub.undeclare()

@@ -28,6 +28,7 @@ from interfaces import MODES, GroundTruth, PushApplied, WalkCommand
 from interfaces.robot import CONTROL_DT
 from orchestrator.link import RobotLink
 from services.runtime.config import RuntimeConfig
+from services.runtime.security import CredentialsError, one_line
 
 
 class OperateError(RuntimeError):
@@ -71,8 +72,7 @@ class Operator:
         try:
             self.session = zenoh.open(self.config.zenoh_config("client"))
         except zenoh.ZError as exc:
-            reason = str(exc).splitlines()[0].split(" at /")[0]
-            raise OperateError(f"cannot open a session to {', '.join(self.config.endpoints)}: {reason}") from None
+            raise OperateError(f"cannot open a session to {', '.join(self.config.endpoints)}: {one_line(exc)}") from None
         self.link = RobotLink(self.session, self.config.robot)
 
     def truth(self) -> GroundTruth:
@@ -137,7 +137,7 @@ def run(args: argparse.Namespace, action: str) -> int:
                 result = op.reset(args.seed)
         finally:
             op.close()
-    except (OperateError, ValueError) as exc:
+    except (OperateError, CredentialsError, ValueError) as exc:
         print(f"biped {action}: {exc}", file=sys.stderr)
         return 2
     print(json.dumps(result) if args.json else " ".join(f"{k}={v}" for k, v in result.items()))

@@ -19,7 +19,7 @@ from orchestrator.stack import PLANTS, SERVICES
 from services.runtime.config import RuntimeConfig
 from services.learning.store import ModelStoreError
 from services.runtime.params import ParamsError
-from services.runtime.security import CredentialsError
+from services.runtime.security import CredentialsError, one_line
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -38,8 +38,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"biped service {args.name}: {exc}", file=sys.stderr)
         return 2
     except zenoh.ZError as exc:
-        reason = str(exc).splitlines()[0].split(" at /")[0] if str(exc) else type(exc).__name__
         print(f"biped service {args.name}: cannot open a session to {', '.join(config.endpoints)} "
-              f"(is a router up, are the credentials right?): {reason}", file=sys.stderr)
+              f"(is a router up, are the credentials right?): {one_line(exc)}", file=sys.stderr)
         return 2
     return 0
