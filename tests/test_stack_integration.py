@@ -35,7 +35,9 @@ def test_lockstep_is_deterministic(tmp_path, private_config):
 def test_realtime_mode_paces_the_plant_by_the_wall_clock(tmp_path, private_config):
     config = dataclasses.replace(private_config("rt1"), timing="realtime")
     r = run_trial("open_loop", duration=6.0, seed=2, config=config, run_dir=tmp_path, health=True)
-    assert not r["fell"] and 0.7 < r["loop_rtf"] < 1.3, r
+    # paced, not free-running (lockstep runs ~4x real time here); the lower bound only guards against a plant
+    # that hardly steps: a loaded 2-core machine has measured 0.64 (real-time figures: `biped bench sim`)
+    assert not r["fell"] and 0.4 < r["loop_rtf"] < 1.3, r
     assert set(r["deadline_misses"]) == {"motion", "plant"}
 
 
