@@ -4,7 +4,10 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test venv clean
+IMAGE      ?= biped:local
+BASE_IMAGE ?= biped-base:bookworm
+
+.PHONY: demo test venv clean docker-base docker-wheels docker-image
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,6 +22,17 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# The service image from local parts only (no registry): a debootstrap base and the wheels of this venv.
+docker-base:
+	docker/base/build.sh $(BASE_IMAGE)
+
+docker-wheels: $(STAMP)
+	$(BIN)/pip wheel --quiet --wheel-dir docker/wheels . "setuptools>=77" wheel && rm -f docker/wheels/biped-*.whl
+
+docker-image: docker-base docker-wheels
+	docker build --quiet -f docker/Dockerfile --build-arg BASE_IMAGE=$(BASE_IMAGE) \
+		--build-arg BIPED_CODE_VERSION=$$(git describe --always --dirty 2>/dev/null || echo unknown) -t $(IMAGE) .
 
 clean:
 	rm -rf $(VENV) .pytest_cache dist runs

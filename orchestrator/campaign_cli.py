@@ -27,6 +27,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                      help="run only these of the file's modes now (the others can follow with --resume)")
     run.add_argument("--in-process", action="store_true",
                      help="run the stacks in process (no bus): the same protocol and outcomes, faster")
+    run.add_argument("--attach", metavar="R0[,R1...]", type=lambda text: [r.strip() for r in text.split(",") if r.strip()],
+                     help="run on the stacks of these robots that are already up (compose, `biped up`, a gateway, "
+                          "other hosts), in their own timing, one worker each; default: start local stacks")
     rep = sub.add_parser("report", help="write the figure(s) and report.md of a campaign folder")
     rep.add_argument("dir", type=Path)
     rep.add_argument("--json", action="store_true",
@@ -36,7 +39,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run_and_report(file: Path, out: Path | None = None, workers: int | None = None, resume: bool = False,
-                   modes: list[str] | None = None, in_process: bool = False) -> int:
+                   modes: list[str] | None = None, in_process: bool = False, attach: list[str] | None = None) -> int:
     """`biped campaign run`: check the file and the folder, run the pending pushes, write the report; exit code."""
     try:
         c, file_hash = campaign_file.load(file)
@@ -45,6 +48,10 @@ def run_and_report(file: Path, out: Path | None = None, workers: int | None = No
         return 2
     if workers is not None and workers < 1:
         print("biped campaign: --workers: must be >= 1", file=sys.stderr)
+        return 2
+    if attach is not None and (in_process or workers is not None or not attach):
+        print("biped campaign: --attach: give robot names, and neither --in-process nor --workers (one worker "
+              "per attached stack)", file=sys.stderr)
         return 2
     unknown = set(modes or ()) - set(c.modes)
     if unknown:
@@ -62,7 +69,7 @@ def run_and_report(file: Path, out: Path | None = None, workers: int | None = No
         print(f"biped campaign: {out / DB_NAME} exists: pass --resume to continue it, or another --out", file=sys.stderr)
         return 2
     try:
-        return _run(c, file, file_hash, out, workers, resume, modes, in_process)
+        return _run(c, file, file_hash, out, workers, resume, modes, in_process, attach)
     except ResultStoreError as exc:
         print(f"biped campaign: {exc}", file=sys.stderr)
         return 2
@@ -114,13 +121,13 @@ def reset_learners(out: Path, runs: set[tuple[str, int]]) -> list[Path]:
 
 
 def _run(c: campaign_file.Campaign, file: Path, file_hash: str, out: Path, workers: int | None, resume: bool,
-         modes: list[str] | None, in_process: bool) -> int:
+         modes: list[str] | None, in_process: bool, attach: list[str] | None) -> int:
     """run_and_report once the arguments are checked; ResultStoreError on a database fault."""
     from orchestrator.report import write_report
 
     store = ResultStore(out, check=resume)
     try:
-        code = _measure(c, store, file, file_hash, out, workers, resume, modes, in_process)
+        code = _measure(c, store, file, file_hash, out, workers, resume, modes, in_process, attach)
     finally:
         store.close()
     if code:
@@ -135,16 +142,24 @@ def _run(c: campaign_file.Campaign, file: Path, file_hash: str, out: Path, worke
 
 
 def _measure(c: campaign_file.Campaign, store: ResultStore, file: Path, file_hash: str, out: Path,
-             workers: int | None, resume: bool, modes: list[str] | None, in_process: bool) -> int:
+             workers: int | None, resume: bool, modes: list[str] | None, in_process: bool,
+             attach: list[str] | None) -> int:
     """Check the stored campaign record, discard learning runs cut short, run the pending pushes; exit code."""
     import msgspec
 
     from interfaces import LEARNING_MODES
-    from orchestrator.campaign_runner import CampaignFailed, run_campaign
+    from orchestrator.campaign_runner import CampaignFailed, run_campaign, survey_attached
     from orchestrator.params import to_builtins
     from orchestrator.results import code_version
+    from services.runtime.config import RuntimeConfig
 
     params, backend = to_builtins(c.params), "in-process" if in_process else "services"
+    if attach:
+        try:
+            backend = survey_attached(c, attach, modes or c.modes, RuntimeConfig.from_env())
+        except CampaignFailed as exc:
+            print(f"biped campaign: {exc}", file=sys.stderr)
+            return 2
     stored = store.campaign_record()
     if stored is not None:
         problem = ("another campaign (file hash differs)" if stored[0] != file_hash else
@@ -161,13 +176,13 @@ def _measure(c: campaign_file.Campaign, store: ResultStore, file: Path, file_has
     pending = [p for p in campaign_file.plan(c) if (p.mode, p.repeat, p.index) not in done
                and (modes is None or p.mode in modes)]
     reset_learners(out, {(p.mode, p.repeat) for p in pending if p.mode in LEARNING_MODES})
-    n_workers = workers or c.workers
+    n_workers = len(attach) if attach else workers or c.workers
     print(f"campaign {c.name}: {len(pending)} pushes to run ({len(done)} already stored), {n_workers} workers -> {out}",
           flush=True)
     if pending:
         started = time.monotonic()
         try:
-            progress = run_campaign(c, pending, store, out, n_workers, in_process=in_process)
+            progress = run_campaign(c, pending, store, out, n_workers, in_process=in_process, attach=attach)
         except CampaignFailed as exc:
             print(f"biped campaign: {exc} ({store.counts()[0]} pushes stored in {out}; --resume goes on)",
                   file=sys.stderr)
@@ -203,4 +218,4 @@ def main(args: argparse.Namespace) -> int:
             return 2
         print(json.dumps(summary) if args.json else f"figure: {summary['figure']}\nreport: {summary['report']}")
         return 0
-    return run_and_report(args.file, args.out, args.workers, args.resume, args.modes, args.in_process)
+    return run_and_report(args.file, args.out, args.workers, args.resume, args.modes, args.in_process, args.attach)

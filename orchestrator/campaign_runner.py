@@ -46,6 +46,7 @@ STALL_S = 15.0  # wall seconds without ground truth = the stack is stuck
 CHECK_S = 0.1  # s: the processes and liveliness are checked this often while events flow, and after this silence
 ROUTER_RESTARTS = 3  # router deaths a campaign recovers from; the next one fails it
 START_FAILURES = 3  # consecutive failed stack starts of one worker that fail the campaign
+ATTACH_WAIT_S = 60.0  # s an attached stack may take to have every service of the mode alive
 
 
 class CampaignFailed(RuntimeError):
@@ -101,6 +102,65 @@ class RouterKeeper:
                 self.proc = None
 
 
+#: which section of the parameter tree each service runs with (services/runtime/params.py digests it)
+SERVICE_SECTIONS = {"plant": "sim", "estimation": "estimator", "analytic": "capture_step", "learning": "learner",
+                    "motion": "cpg"}
+
+
+def survey_attached(c: Campaign, robots: list[str], modes: list[str], config: RuntimeConfig) -> str:
+    """Check that the running stacks of ``robots`` can measure ``modes`` of ``c`` as it says: every service of
+    the modes alive and answering its health, each running the campaign's resolved parameters (the digest in
+    its health), no learning mode (an attached learner cannot be reset to zero over the bus). Returns the
+    backend description stored with the results, e.g. ``attached r0 (sim plant, realtime)``; CampaignFailed
+    (one line) otherwise."""
+    from interfaces import LEARNING_MODES, keys
+    from orchestrator.stack import BusClient, endpoint_reachable
+    from services.runtime.params import digest
+
+    learning = [m for m in modes if m in LEARNING_MODES]
+    if learning:
+        raise CampaignFailed(f"--attach: {', '.join(learning)} learn from zero, and a running stack's learner cannot "
+                             "be reset over the bus; run learning modes without --attach (or --modes without them)")
+    if len(set(robots)) != len(robots):
+        raise CampaignFailed(f"--attach: a robot is named twice in {','.join(robots)}")
+    for robot in robots:
+        try:
+            keys.alive_all(robot)
+        except ValueError as exc:
+            raise CampaignFailed(f"--attach: {exc}") from None
+    if not endpoint_reachable(config.endpoints[0]):
+        raise CampaignFailed(f"--attach: no router on {config.endpoints[0]} (BIPED_ZENOH_CONNECT)")
+    needed = sorted({s for m in modes for s in mode_services(m)})
+    expected = {s: digest(getattr(c.params, SERVICE_SECTIONS[s])) for s in needed}
+    client = BusClient(config)
+    described = []
+    try:
+        for robot in robots:
+            missing = client.wait_alive(robot, needed, timeout=5.0)
+            if missing:
+                raise CampaignFailed(f"--attach: {robot}: {', '.join(sorted(missing))} not alive (needed by "
+                                     f"{', '.join(modes)}); `biped status --robot {robot}` shows its stack")
+            info = {}
+            for name in needed:
+                health = client.health(robot, name, timeout=2.0)
+                if health is None:
+                    raise CampaignFailed(f"--attach: {robot}: {name} does not answer its health")
+                reported = health.info.get("params")
+                if name == "plant" and health.info.get("plant") == "gateway":
+                    reported = expected[name]  # a real robot: no simulator parameters to compare
+                if reported != expected[name]:
+                    raise CampaignFailed(
+                        f"--attach: {robot}: {name} runs other {SERVICE_SECTIONS[name]} parameters than the campaign "
+                        f"(digest {reported} vs {expected[name]}): start the stack with the campaign's tree "
+                        f"(BIPED_PARAMS from `biped params --json --campaign FILE`) or give the campaign the stack's")
+                info[name] = health.info
+            plant = info.get("plant", {})
+            described.append(f"{robot} ({plant.get('plant', '?')} plant, {plant.get('timing', '?')})")
+    finally:
+        client.close()
+    return "attached " + ", ".join(described)
+
+
 def robot_name(c: Campaign, worker: int) -> str:
     """``<campaign>-w<i>``: campaigns sharing one router never share a robot namespace."""
     safe = "".join(ch if ch.isalnum() or ch in "_-" else "_" for ch in c.name)[:24]
@@ -134,22 +194,18 @@ class Progress:
         sys.stderr.flush()
 
 
-class ServiceBackend:
-    """The protocol's backend on a LocalStack of real service processes (orchestrator.protocol.Backend)."""
+class BusBackend:
+    """The protocol's backend (orchestrator.protocol.Backend) on one robot's stack over the bus: commands out,
+    events in, failures seen within ``CHECK_S``. Subclasses say how the stack is made ready (``prepare``), what a
+    failure of it is (``_failure``) and how it is given up (``abort``)."""
 
-    def __init__(self, index: int, campaign: Campaign, config: RuntimeConfig, run_dir: Path, models_dir: Path,
-                 router: RouterKeeper | None = None) -> None:
-        self.c = campaign
-        self.config = dataclasses.replace(config, robot=robot_name(campaign, index))
-        self.robot = self.config.robot
-        self.run_dir = run_dir
-        self.models_dir = models_dir  # one learning folder per (mode, repeat) below it
-        self.params_env = service_env(campaign.params)
-        self.router = router
-        self.stack: LocalStack | None = None
-        self.episode = 0
+    def __init__(self, c: Campaign, config: RuntimeConfig, generation: int = 0) -> None:
+        self.c = c
+        self.config = config
+        self.robot = config.robot
+        self.episode = 0  # the current episode of the stack's plant
         self.start_failures = 0
-        self._open(router.generation if router else 0)
+        self._open(generation)
 
     def _open(self, generation: int) -> None:
         """The backend's bus session, link and liveliness watch (reopened after a router restart)."""
@@ -165,35 +221,24 @@ class ServiceBackend:
         self.link.close()
         self.session.close()
 
-    def prepare(self, mode: str, repeat: int) -> None:
-        """(Re)start the stack unless the running one serves this mode and learning run (and the router, if it
-        died); StackFailure if the stack does not come up."""
-        services = mode_services(mode)
-        env = {**self.params_env, "BIPED_SEED": str(self.c.seed),
-               "BIPED_LEARNING_DIR": str(self.models_dir / f"{mode}-r{repeat}")}
-        generation = self.router.ensure() if self.router is not None else self.generation
-        if (self.stack is not None and (self.stack.services, self.stack.extra_env) == (services, env)
-                and generation == self.generation and self._failure() is None):
-            return
-        self.abort()
-        if generation != self.generation:
-            self._close_session()
-            self._open(generation)
-        self.stack = LocalStack(self.config, services, self.run_dir, env, leash=True)
-        try:
-            self.stack.start()
-        except Exception as exc:  # RuntimeError: not alive in time; zenoh errors: no router to connect to
-            self.stack = None
-            self.start_failures += 1
-            if self.start_failures >= START_FAILURES:
-                raise CampaignFailed(f"the stack of {self.robot} did not start "
-                                     f"{self.start_failures} times in a row: {exc}") from None
-            log.warning("%s: detected at start-up", exc)
-            raise StackFailure(f"stack {self.robot} did not start: {exc}") from None
+    def _failure(self) -> str | None:
+        """A dead or frozen part of the stack, in one line, or None."""
+        raise NotImplementedError
+
+    def _start_failed(self, exc: BaseException) -> StackFailure:
+        """The StackFailure of a stack that did not come up; CampaignFailed after ``START_FAILURES`` in a row."""
+        self.start_failures += 1
+        if self.start_failures >= START_FAILURES:
+            raise CampaignFailed(f"the stack of {self.robot} did not start {self.start_failures} times in a row: "
+                                 f"{exc}") from None
+        log.warning("%s: detected at start-up", exc)
+        return StackFailure(f"stack {self.robot} did not start: {exc}")
+
+    def _started(self) -> None:
+        """The stack is up: forget what vanished and what was queued before."""
         self.start_failures = 0
         self.live.reset()
         self.link.drain()
-        self.episode = 0
         self.last_event = ("nothing since the stack started", time.monotonic())
 
     def new_trial(self, mode: str, step_size: float, seed: int) -> int:
@@ -217,15 +262,6 @@ class ServiceBackend:
 
     def phase_at(self, tick: int) -> float | None:
         return self.link.phase_at(tick)
-
-    def _failure(self) -> str | None:
-        """A dead or frozen process of this worker's stack or of the campaign's router, in one line, or None."""
-        dead = self.router.failure() if self.router is not None else None
-        if dead is None and self.stack is not None:
-            dead = self.stack.failure(self.live.lost)
-        elif dead is None and self.live.lost:
-            dead = f"service {self.live.lost} of {self.robot} died"
-        return dead
 
     def _check(self) -> None:
         """StackFailure if a process is dead or frozen; logs how long the event flow had been silent (s): an
@@ -253,42 +289,138 @@ class ServiceBackend:
         return ev
 
     def abort(self) -> None:
-        if self.stack is not None:
-            self.stack.stop()
-            self.stack = None
+        """Give up the current stack after a StackFailure."""
 
     def close(self) -> None:
         self.abort()
         self._close_session()
 
 
+class ServiceBackend(BusBackend):
+    """A LocalStack of real service processes that this campaign starts (robot ``<campaign>-w<i>``)."""
+
+    def __init__(self, index: int, campaign: Campaign, config: RuntimeConfig, run_dir: Path, models_dir: Path,
+                 router: RouterKeeper | None = None) -> None:
+        self.run_dir = run_dir
+        self.models_dir = models_dir  # one learning folder per (mode, repeat) below it
+        self.params_env = service_env(campaign.params)
+        self.router = router
+        self.stack: LocalStack | None = None
+        super().__init__(campaign, dataclasses.replace(config, robot=robot_name(campaign, index)),
+                         router.generation if router else 0)
+
+    def prepare(self, mode: str, repeat: int) -> None:
+        """(Re)start the stack unless the running one serves this mode and learning run (and the router, if it
+        died); StackFailure if the stack does not come up."""
+        services = mode_services(mode)
+        env = {**self.params_env, "BIPED_SEED": str(self.c.seed),
+               "BIPED_LEARNING_DIR": str(self.models_dir / f"{mode}-r{repeat}")}
+        generation = self.router.ensure() if self.router is not None else self.generation
+        if (self.stack is not None and (self.stack.services, self.stack.extra_env) == (services, env)
+                and generation == self.generation and self._failure() is None):
+            return
+        self.abort()
+        if generation != self.generation:
+            self._close_session()
+            self._open(generation)
+        self.stack = LocalStack(self.config, services, self.run_dir, env, leash=True)
+        try:
+            self.stack.start()
+        except Exception as exc:  # RuntimeError: not alive in time; zenoh errors: no router to connect to
+            self.stack = None
+            raise self._start_failed(exc) from None
+        self._started()
+        self.episode = 0
+
+    def _failure(self) -> str | None:
+        """A dead or frozen process of this worker's stack or of the campaign's router, in one line, or None."""
+        dead = self.router.failure() if self.router is not None else None
+        if dead is None and self.stack is not None:
+            dead = self.stack.failure(self.live.lost)
+        elif dead is None and self.live.lost:
+            dead = f"service {self.live.lost} of {self.robot} died"
+        return dead
+
+    def abort(self) -> None:
+        if self.stack is not None:
+            self.stack.stop()
+            self.stack = None
+
+
+class AttachedBackend(BusBackend):
+    """A stack that is already up (`biped up`, docker compose, a gateway to a robot, another host), found by its
+    liveliness and used in its own timing; nothing is started or stopped. A service of the mode that vanishes
+    (liveliness, 1 s lease) is a StackFailure; the next ``prepare`` waits up to ``ATTACH_WAIT_S`` for the stack
+    to be whole again (a restart policy bringing a container back)."""
+
+    def __init__(self, campaign: Campaign, config: RuntimeConfig) -> None:
+        self.services: tuple[str, ...] = ()
+        self.ready = False
+        super().__init__(campaign, config)
+
+    def prepare(self, mode: str, repeat: int) -> None:
+        services = mode_services(mode)
+        if self.ready and services == self.services and self._failure() is None:
+            return
+        self.services, self.ready = services, False
+        deadline = time.monotonic() + ATTACH_WAIT_S
+        while set(services) - self.live.alive and time.monotonic() < deadline:
+            time.sleep(CHECK_S)
+        missing = sorted(set(services) - self.live.alive)
+        if missing:
+            raise self._start_failed(RuntimeError(f"{', '.join(missing)} not alive after {ATTACH_WAIT_S:.0f} s"))
+        self._started()
+        truth = self.link.wait_episode_start(0, timeout=STALL_S)  # the plant's current episode
+        self.episode = truth.episode
+        self.ready = True
+
+    def _failure(self) -> str | None:
+        gone = [name for name in self.live.vanished if name in self.services]
+        return f"service {gone[0]} of attached stack {self.robot} vanished (liveliness)" if gone else None
+
+    def abort(self) -> None:
+        self.ready = False
+
+
 def run_campaign(c: Campaign, pending: list[PlannedPush], store: ResultStore, out_dir: Path, workers: int,
-                 config: RuntimeConfig | None = None, in_process: bool = False) -> Progress:
-    """Run ``pending`` pushes with ``workers`` parallel stacks; rows go to ``store`` as they are measured."""
-    work = blocks(pending, workers)
+                 config: RuntimeConfig | None = None, in_process: bool = False,
+                 attach: list[str] | None = None) -> Progress:
+    """Run ``pending`` pushes with ``workers`` parallel stacks (or on the running stacks of the ``attach`` robots,
+    one worker each); rows go to ``store`` as they are measured."""
+    work = blocks(pending, len(attach) if attach else workers)
     progress = Progress(total=len(pending))
+    config = config or RuntimeConfig.from_env()
     if in_process:
         _run_in_processes(c, work, store, workers, progress)
+    elif attach:
+        _run_on_threads(c, work, store, len(attach), progress,
+                        lambda i: AttachedBackend(c, dataclasses.replace(config, robot=attach[i])))
     else:
-        _run_on_services(c, work, store, out_dir, workers, config or RuntimeConfig.from_env(), progress)
+        router = RouterKeeper(config, out_dir / "logs")
+        try:
+            _run_on_threads(c, work, store, workers, progress,
+                            lambda i: ServiceBackend(i, c, config, out_dir / "logs", out_dir / "models", router),
+                            router.ensure)
+        finally:
+            router.stop()
     return progress
 
 
-def _run_on_services(c: Campaign, work: list[Block], store: ResultStore, out_dir: Path, workers: int,
-                     config: RuntimeConfig, progress: Progress) -> None:
-    run_dir = out_dir / "logs"
-    router = RouterKeeper(config, run_dir)
+def _run_on_threads(c: Campaign, work: list[Block], store: ResultStore, workers: int, progress: Progress,
+                    make_backend, before=lambda: None) -> None:
+    """Blocks from a shared queue, one thread per worker, each with its backend ``make_backend(index)``
+    (``before()`` runs first in each thread); the first error (a CampaignFailed before others) is re-raised."""
     todo: queue.SimpleQueue[Block] = queue.SimpleQueue()
     for block in work:
         todo.put(block)
     errors: list[BaseException] = []
-    backends: list[ServiceBackend] = []
+    backends: list[BusBackend] = []
 
     def work_loop(index: int) -> None:
         backend = None
         try:
-            router.ensure()
-            backend = ServiceBackend(index, c, config, run_dir, out_dir / "models", router)
+            before()
+            backend = make_backend(index)
             backends.append(backend)
             while not errors:
                 try:
@@ -315,8 +447,6 @@ def _run_on_services(c: Campaign, work: list[Block], store: ResultStore, out_dir
         for backend in backends:
             backend.abort()
         raise
-    finally:
-        router.stop()
     if errors:
         raise next((e for e in errors if isinstance(e, CampaignFailed)), errors[0])
 

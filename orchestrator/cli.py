@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("orchestrator.commands.up", "start the router and a robot's services as local processes"),
     "down": ("orchestrator.commands.down", "stop what `biped up` started"),
     "status": ("orchestrator.commands.status", "list the alive services of a robot with their health"),
+    "health": ("orchestrator.commands.health", "exit 0 if a service answers its health and is not stalled"),
     "service": ("orchestrator.commands.service", "run one service in the foreground"),
     "walk": ("orchestrator.commands.walk", "set a running robot's controller mode and step size"),
     "push": ("orchestrator.commands.push", "push a running robot and wait for the plant to apply it"),

@@ -90,11 +90,12 @@ class RobotLink:
 
 
 class Liveliness:
-    """Tracks which services of a robot are alive; remembers the first one that vanished (``lost``)."""
+    """Tracks which services of a robot are alive; remembers those that vanished since ``reset``, in order
+    (``vanished``; ``lost`` is the first)."""
 
     def __init__(self, session: zenoh.Session, robot: str) -> None:
         self.alive: set[str] = set()
-        self.lost: str | None = None
+        self.vanished: list[str] = []
         self._sub = session.liveliness().declare_subscriber(keys.alive_all(robot), self._on_sample, history=True)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
@@ -103,11 +104,16 @@ class Liveliness:
             self.alive.add(name)
         else:
             self.alive.discard(name)
-            self.lost = self.lost or name
+            self.vanished.append(name)
+
+    @property
+    def lost(self) -> str | None:
+        """The first service that vanished since ``reset``, or None."""
+        return self.vanished[0] if self.vanished else None
 
     def reset(self) -> None:
-        """Forget the vanished service (after a stack restart)."""
-        self.lost = None
+        """Forget the vanished services (after a stack restart)."""
+        self.vanished = []
 
     def close(self) -> None:
         self._sub.undeclare()

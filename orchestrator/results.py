@@ -93,7 +93,8 @@ class ResultStoreError(Exception):
 
 
 def code_version() -> str:
-    """``git describe --always --dirty`` of the code, or the package version outside a checkout."""
+    """``git describe --always --dirty`` of the code; outside a checkout BIPED_CODE_VERSION (set in the docker
+    image at build time), else the package version."""
     try:
         out = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent,
                              capture_output=True, text=True, timeout=5)
@@ -101,6 +102,8 @@ def code_version() -> str:
             return out.stdout.strip()
     except OSError:
         pass
+    if os.environ.get("BIPED_CODE_VERSION", "unknown") != "unknown":
+        return os.environ["BIPED_CODE_VERSION"]
     from importlib.metadata import version
 
     return version("biped")

@@ -246,9 +246,10 @@ class StackDied(RuntimeError):
 class BusClient:
     """A client session for administration: liveliness and health queries."""
 
-    def __init__(self, config: RuntimeConfig) -> None:
+    def __init__(self, config: RuntimeConfig, role: str | None = None) -> None:
+        """A session as ``role`` (default the orchestrator's) when credentials are configured."""
         self.config = config
-        self.session = zenoh.open(config.zenoh_config("client"))
+        self.session = zenoh.open(config.zenoh_config("client", role=role))
 
     def alive(self, robot: str, timeout: float = 1.0) -> set[str]:
         replies = self.session.liveliness().get(keys.alive_all(robot), timeout=timeout)

@@ -38,9 +38,9 @@ def targets_problem(msg: JointTargets) -> str | None:
     return None
 
 
-def serve_plant(plant: Plant, config: RuntimeConfig, kind: str) -> None:
+def serve_plant(plant: Plant, config: RuntimeConfig, kind: str, params: str | None = None) -> None:
     """Run ``plant`` as the robot's `plant` service until stopped (module docstring); ``kind`` names it in
-    health (``info["plant"]``)."""
+    health (``info["plant"]``), ``params`` is the digest of its parameters (``info["params"]``)."""
     svc = Service("plant", config=config)
     robot = svc.robot
     pub_sensors, pub_truth, pub_fall, pub_applied = (svc.publisher(k(robot)) for k in (
@@ -53,7 +53,9 @@ def serve_plant(plant: Plant, config: RuntimeConfig, kind: str) -> None:
             svc.reject(keys.push(robot), reason, f"push {push.push_id} ({push.impulse} N s at tick {push.tick})")
 
     svc.on(keys.push(robot), Push, on_push)
-    svc.info.update(plant=kind, state="upright", episode=str(plant.episode))
+    svc.info.update(plant=kind, state="upright", episode=str(plant.episode), timing=config.timing)
+    if params is not None:
+        svc.info["params"] = params
     frame = plant.sensor_frame()
 
     def publish_tick() -> None:

@@ -60,10 +60,10 @@ def serve(config: RuntimeConfig) -> None:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(_address(os.environ.get("BIPED_GATEWAY_LISTEN", "0.0.0.0:7600")))
     sock.settimeout(0.2)
-    fixed = os.environ.get("BIPED_GATEWAY_ROBOT")
+    fixed = os.environ.get("BIPED_GATEWAY_ROBOT", "").strip() or None
     peer = {"addr": _address(fixed) if fixed else None, "fallen_episode": -1, "pushes_ignored": 0}
     pub_sensors, pub_fall = svc.publisher(keys.sensors(robot)), svc.publisher(keys.fall(robot))
-    svc.info.update(plant="gateway", state="no robot yet", episode="")
+    svc.info.update(plant="gateway", state="no robot yet", episode="", timing="realtime")
 
     def from_robot(data: bytes, addr: tuple[str, int]) -> None:
         svc.msgs_in[UDP_KEY] += 1

@@ -20,7 +20,7 @@ from plant.sim.biped_sim import BipedSim, standing_pose
 from plant.sim.config import SimConfig
 from plant.shell import serve_plant
 from services.runtime import RuntimeConfig
-from services.runtime.params import section_from_env
+from services.runtime.params import digest, section_from_env
 
 log = logging.getLogger("biped.plant")
 PUSH_HORIZON = 6000  # ticks (60 s): a push scheduled further ahead is refused (``tick_ahead``)
@@ -125,5 +125,5 @@ class SimPlant:
 
 
 def serve(config: RuntimeConfig) -> None:
-    plant = SimPlant(section_from_env("sim", SimConfig), int(os.environ.get("BIPED_SEED", "0")))
-    serve_plant(plant, config, kind="sim")
+    params = section_from_env("sim", SimConfig)
+    serve_plant(SimPlant(params, int(os.environ.get("BIPED_SEED", "0"))), config, kind="sim", params=digest(params))

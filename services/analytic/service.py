@@ -10,7 +10,8 @@ from __future__ import annotations
 from interfaces import FootstepPlan, StateEstimate, WalkCommand, keys
 from services.analytic.capture_step import CaptureStepInput, CaptureStepParams, plan_step
 from services.runtime import RuntimeConfig, Service
-from services.runtime.params import section_from_env
+from services.runtime.command import startup_command
+from services.runtime.params import digest, section_from_env
 
 
 def plan_for(est: StateEstimate, command: WalkCommand, params: CaptureStepParams) -> FootstepPlan:
@@ -28,9 +29,10 @@ def plan_for(est: StateEstimate, command: WalkCommand, params: CaptureStepParams
 def serve(config: RuntimeConfig) -> None:
     params = section_from_env("capture_step", CaptureStepParams)
     svc = Service("analytic", config=config)
+    svc.info["params"] = digest(params)
     robot = svc.robot
     out = svc.publisher(keys.footstep(robot))
-    state = {"command": WalkCommand(tick=0, t=0.0, mode="open_loop")}
+    state = {"command": startup_command()}
     svc.on(keys.command(robot), WalkCommand, lambda m: state.__setitem__("command", m))
     svc.on_tick({"state": (keys.state(robot), StateEstimate)},
                 lambda tick, msgs: out.put(plan_for(msgs["state"], state["command"], params)), trigger="state")

@@ -1,8 +1,8 @@
 """The `estimation` service: SensorFrame -> StateEstimate every tick, StepEvent at each exchange.
 
 Uses only SensorFrame (never GroundTruth). Latched: WalkCommand (its step size
-is the commanded S~ reported in StepEvent). A new SensorFrame episode resets the
-estimator. See README.md for keys and parameters.
+is the commanded S~ reported in StepEvent). A new SensorFrame episode, or ticks
+starting again (a restarted plant), resets the estimator. See README.md for keys and parameters.
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ from interfaces import SensorFrame, StateEstimate, StepEvent, WalkCommand, keys
 from services.estimation.estimator import Estimator, EstimatorParams
 from interfaces.robot import CONTROL_DT
 from services.runtime import RuntimeConfig, Service
-from services.runtime.params import section_from_env
+from services.runtime.command import startup_command
+from services.runtime.params import digest, section_from_env
 
 
 
@@ -23,12 +24,14 @@ class EstimationNode:
     def __init__(self, params: EstimatorParams = EstimatorParams()) -> None:
         self.est = Estimator(params)
         self.episode = -1
+        self.last_tick = -1
         self.step_command = [0.0, 0.0, 0.0]  # S~ valid during the current step
 
     def tick(self, f: SensorFrame, command: WalkCommand) -> tuple[StateEstimate, StepEvent | None]:
-        if f.episode != self.episode:
+        if f.episode != self.episode or f.tick < self.last_tick:  # a Reset, or a restarted plant (ticks from 0)
             self.episode = f.episode
             self.est.reset()
+        self.last_tick = f.tick
         e = self.est.update(np.asarray(f.joint_pos), np.asarray(f.imu_quat), np.asarray(f.imu_gyro),
                             np.asarray(f.imu_acc), CONTROL_DT, self.step_command)
         state = StateEstimate(
@@ -48,11 +51,13 @@ class EstimationNode:
 
 
 def serve(config: RuntimeConfig) -> None:
-    node = EstimationNode(section_from_env("estimator", EstimatorParams))
+    params = section_from_env("estimator", EstimatorParams)
+    node = EstimationNode(params)
     svc = Service("estimation", config=config)
+    svc.info["params"] = digest(params)
     robot = svc.robot
     pub_state, pub_step = svc.publisher(keys.state(robot)), svc.publisher(keys.step(robot))
-    latched = {"command": WalkCommand(tick=0, t=0.0, mode="open_loop")}
+    latched = {"command": startup_command()}
     svc.on(keys.command(robot), WalkCommand, lambda m: latched.__setitem__("command", m))
 
     def handle(tick: int, msgs: dict) -> None:

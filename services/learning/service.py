@@ -47,7 +47,8 @@ from services.learning.learner import (LearnerParams, Sample, WalkLearner, com_a
                                       query, update_delay_ticks)
 from services.learning.store import ModelStore, ModelStoreError
 from services.runtime import RuntimeConfig, Service
-from services.runtime.params import section_from_env
+from services.runtime.command import startup_command
+from services.runtime.params import digest, section_from_env
 
 log = logging.getLogger("biped.learning")
 WORKER_DEATH_GRACE_S = 1.0  # s from the worker's death to a hard exit if the service has not stopped by then
@@ -248,6 +249,7 @@ def serve(config: RuntimeConfig) -> None:
     if store.restore_into(learner):
         log.info("loaded %s (%d updates)", store.current, learner.n_updates)
     svc = Service("learning", config=config)
+    svc.info["params"] = digest(params)
     node = LearningNode(params, learner.models, learner.n_updates, lockstep=svc.timing == "lockstep")
     robot = svc.robot
     out = svc.publisher(keys.offsets(robot))
@@ -255,7 +257,7 @@ def serve(config: RuntimeConfig) -> None:
     jobs, done = ctx.Queue(), ctx.Queue()
     worker = ctx.Process(target=update_worker, args=(str(store.dir), params, jobs, done, os.getpid()), daemon=True)
     worker.start()
-    latched = {"command": WalkCommand(tick=0, t=0.0, mode="open_loop")}
+    latched = {"command": startup_command()}
 
     def swap_models() -> None:  # its own thread: loading files stays off the control path
         seq = 0

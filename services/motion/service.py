@@ -4,7 +4,8 @@ Inputs per tick k (lockstep join; which are required depends on the mode, see
 modes.mode_inputs): SensorFrame (the clock, always), FootstepPlan (analytic),
 StateEstimate (trunk attitude for the tilt compensation, analytic and learned),
 LearnedOffsets (learning). Latched: WalkCommand. A new SensorFrame episode
-(after a Reset) restarts the CPG with its start-up ramp.
+(after a Reset), or ticks starting again (a restarted plant), restarts the CPG with its
+start-up ramp.
 
 Parameters: the ``cpg`` section of BIPED_PARAMS (CPGParams; services/runtime/params.py).
 """
@@ -18,7 +19,8 @@ from services.motion.cpg import CPG, CPGParams
 from interfaces.robot import CONTROL_DT
 from services.motion.modes import footstep_and_timing, mode_inputs, uses_attitude
 from services.runtime import RuntimeConfig, Service
-from services.runtime.params import section_from_env
+from services.runtime.command import startup_command
+from services.runtime.params import digest, section_from_env
 
 
 class MotionNode:
@@ -27,6 +29,7 @@ class MotionNode:
     def __init__(self, params: CPGParams = CPGParams()) -> None:
         self.cpg = CPG(params)
         self.episode = -1
+        self.last_tick = -1
 
     def nominal_remaining(self) -> float:
         """Time to the next support exchange at the nominal step frequency, s."""
@@ -34,9 +37,10 @@ class MotionNode:
 
     def tick(self, frame: SensorFrame, command: WalkCommand, plan: FootstepPlan | None = None,
              offsets: LearnedOffsets | None = None, state: StateEstimate | None = None) -> JointTargets:
-        if frame.episode != self.episode:
+        if frame.episode != self.episode or frame.tick < self.last_tick:  # a Reset, or a restarted plant
             self.episode = frame.episode
             self.cpg.reset()
+        self.last_tick = frame.tick
         footstep, timing = footstep_and_timing(command, self.cpg.support, self.nominal_remaining(),
                                                self.cpg.params.hip_width, plan, offsets,
                                                self.cpg.params.carry_urgency)
@@ -49,17 +53,19 @@ class MotionNode:
 
 
 def serve(config: RuntimeConfig) -> None:
-    node = MotionNode(section_from_env("cpg", CPGParams))
+    params = section_from_env("cpg", CPGParams)
+    node = MotionNode(params)
     svc = Service("motion", config=config)
+    svc.info["params"] = digest(params)
     robot = svc.robot
     out = svc.publisher(keys.joint_targets(robot))
-    latched = {"command": WalkCommand(tick=0, t=0.0, mode="open_loop")}
+    latched = {"command": startup_command()}
     join = svc.on_tick(
         {"sensors": (keys.sensors(robot), SensorFrame), "plan": (keys.footstep(robot), FootstepPlan),
          "offsets": (keys.offsets(robot), LearnedOffsets), "state": (keys.state(robot), StateEstimate)},
         lambda tick, msgs: out.put(node.tick(msgs["sensors"], latched["command"], msgs.get("plan"),
                                              msgs.get("offsets"), msgs.get("state"))),
-        trigger="sensors", required=["sensors"],
+        trigger="sensors", required=["sensors", *mode_inputs(latched["command"].mode)],
     )
 
     def on_command(cmd: WalkCommand) -> None:

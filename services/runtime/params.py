@@ -9,6 +9,7 @@ does not exist, or a value outside its range, is a ``ParamsError`` naming it.
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import Mapping
 from typing import TypeVar
@@ -47,6 +48,12 @@ def decode_tree(text: str, where: str = VARIABLE) -> dict:
     if unknown:
         raise ParamsError(f"{where}: unknown sections {unknown}; known {list(SECTIONS)}")
     return tree
+
+
+def digest(params: msgspec.Struct) -> str:
+    """A short fingerprint (16 hex digits) of a part's resolved parameters; a service reports it in its health
+    (``info["params"]``), so that a campaign on a running stack can check the stack runs its parameters."""
+    return hashlib.sha256(msgspec.json.encode(params)).hexdigest()[:16]
 
 
 def section_from_env(section: str, cls: type[P], env: Mapping[str, str] = os.environ) -> P:

@@ -4,7 +4,8 @@ Every process connects as the user of its role (Zenoh usrpwd auth; the user name
 role name); the router admits only the users of the credentials file and lets each do
 only what its role lists below (``default_permission: deny``). A role may put on its own
 keys, subscribe to its inputs; a service role declares its own liveliness token
-``biped/<robot>/alive/<role>`` and answers its own health queryable; the orchestrator
+``biped/<robot>/alive/<role>``, answers its own health queryable and may query it (its
+container's healthcheck, `biped health`); the orchestrator
 (also the operator's CLI) sends commands, pushes and resets, watches liveliness and
 queries health. Key expressions come from ``interfaces.keys`` with ``*`` for the robot.
 
@@ -94,6 +95,9 @@ def role_rules(role: Role) -> list[dict]:
         allow("alive", ["liveliness_token"], ["ingress"], [any_robot(keys.alive, role.name)])
         allow("health", ["declare_queryable", "reply"], ["ingress"], health)
         allow("health-query", ["query"], ["egress"], health)
+        # its own health check (`biped health`, a container's healthcheck) logs in as the service's role
+        allow("health-check", ["query"], ["ingress"], health)
+        allow("health-check-answer", ["reply", "declare_queryable"], ["egress"], health)
     if role.admin:
         health = [any_robot(keys.health, s) for s in SERVICE_ROLES]
         allow("watch", ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"], [any_robot(keys.alive_all)])
