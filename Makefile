@@ -28,7 +28,7 @@ docker-base:
 	docker/base/build.sh $(BASE_IMAGE)
 
 docker-wheels: $(STAMP)
-	$(BIN)/pip wheel --quiet --wheel-dir docker/wheels . "setuptools>=77" wheel && rm -f docker/wheels/biped-*.whl
+	$(BIN)/pip wheel --quiet --wheel-dir docker/wheels . "setuptools>=77" wheel && rm -rf docker/wheels/biped-*.whl build
 
 docker-image: docker-base docker-wheels
 	docker build --quiet -f docker/Dockerfile --build-arg BASE_IMAGE=$(BASE_IMAGE) \

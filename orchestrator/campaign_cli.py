@@ -68,8 +68,18 @@ def run_and_report(file: Path, out: Path | None = None, workers: int | None = No
     if (out / DB_NAME).exists() and not resume:
         print(f"biped campaign: {out / DB_NAME} exists: pass --resume to continue it, or another --out", file=sys.stderr)
         return 2
+    backend = "in-process" if in_process else "services"
+    if attach:  # before anything is written: a stack that cannot measure the campaign as it says leaves no trace
+        from orchestrator.campaign_runner import CampaignFailed, survey_attached
+        from services.runtime.config import RuntimeConfig
+
+        try:
+            backend = survey_attached(c, attach, modes or c.modes, RuntimeConfig.from_env())
+        except CampaignFailed as exc:
+            print(f"biped campaign: {exc}", file=sys.stderr)
+            return 2
     try:
-        return _run(c, file, file_hash, out, workers, resume, modes, in_process, attach)
+        return _run(c, file, file_hash, out, workers, resume, modes, backend, attach)
     except ResultStoreError as exc:
         print(f"biped campaign: {exc}", file=sys.stderr)
         return 2
@@ -121,13 +131,13 @@ def reset_learners(out: Path, runs: set[tuple[str, int]]) -> list[Path]:
 
 
 def _run(c: campaign_file.Campaign, file: Path, file_hash: str, out: Path, workers: int | None, resume: bool,
-         modes: list[str] | None, in_process: bool, attach: list[str] | None) -> int:
+         modes: list[str] | None, backend: str, attach: list[str] | None) -> int:
     """run_and_report once the arguments are checked; ResultStoreError on a database fault."""
     from orchestrator.report import write_report
 
     store = ResultStore(out, check=resume)
     try:
-        code = _measure(c, store, file, file_hash, out, workers, resume, modes, in_process, attach)
+        code = _measure(c, store, file, file_hash, out, workers, resume, modes, backend, attach)
     finally:
         store.close()
     if code:
@@ -142,24 +152,18 @@ def _run(c: campaign_file.Campaign, file: Path, file_hash: str, out: Path, worke
 
 
 def _measure(c: campaign_file.Campaign, store: ResultStore, file: Path, file_hash: str, out: Path,
-             workers: int | None, resume: bool, modes: list[str] | None, in_process: bool,
+             workers: int | None, resume: bool, modes: list[str] | None, backend: str,
              attach: list[str] | None) -> int:
-    """Check the stored campaign record, discard learning runs cut short, run the pending pushes; exit code."""
+    """Check the stored campaign record, discard learning runs cut short, run the pending pushes; exit code.
+    ``backend``: 'services', 'in-process' or the attached stacks' description (stored; compared on --resume)."""
     import msgspec
 
     from interfaces import LEARNING_MODES
-    from orchestrator.campaign_runner import CampaignFailed, run_campaign, survey_attached
+    from orchestrator.campaign_runner import CampaignFailed, run_campaign
     from orchestrator.params import to_builtins
     from orchestrator.results import code_version
-    from services.runtime.config import RuntimeConfig
 
-    params, backend = to_builtins(c.params), "in-process" if in_process else "services"
-    if attach:
-        try:
-            backend = survey_attached(c, attach, modes or c.modes, RuntimeConfig.from_env())
-        except CampaignFailed as exc:
-            print(f"biped campaign: {exc}", file=sys.stderr)
-            return 2
+    params = to_builtins(c.params)
     stored = store.campaign_record()
     if stored is not None:
         problem = ("another campaign (file hash differs)" if stored[0] != file_hash else
@@ -182,7 +186,7 @@ def _measure(c: campaign_file.Campaign, store: ResultStore, file: Path, file_has
     if pending:
         started = time.monotonic()
         try:
-            progress = run_campaign(c, pending, store, out, n_workers, in_process=in_process, attach=attach)
+            progress = run_campaign(c, pending, store, out, n_workers, in_process=backend == "in-process", attach=attach)
         except CampaignFailed as exc:
             print(f"biped campaign: {exc} ({store.counts()[0]} pushes stored in {out}; --resume goes on)",
                   file=sys.stderr)

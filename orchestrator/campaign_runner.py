@@ -370,8 +370,9 @@ class AttachedBackend(BusBackend):
         if missing:
             raise self._start_failed(RuntimeError(f"{', '.join(missing)} not alive after {ATTACH_WAIT_S:.0f} s"))
         self._started()
-        truth = self.link.wait_episode_start(0, timeout=STALL_S)  # the plant's current episode
-        self.episode = truth.episode
+        while not isinstance(ev := self._event(), GroundTruth):  # the plant's current episode; a stall fails it
+            pass
+        self.episode = ev.episode
         self.ready = True
 
     def _failure(self) -> str | None:

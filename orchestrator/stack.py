@@ -29,7 +29,8 @@ from pathlib import Path
 
 import zenoh
 
-from interfaces import DecodeError, ServiceHealth, decode, keys
+from interfaces import ServiceHealth, keys
+from services.runtime import health
 from services.runtime.config import RuntimeConfig
 
 #: service name -> module exposing ``serve(config: RuntimeConfig) -> None``
@@ -256,14 +257,7 @@ class BusClient:
         return {keys.service_of_alive_key(str(r.ok.key_expr)) for r in replies if r.ok is not None}
 
     def health(self, robot: str, service: str, timeout: float = 1.0) -> ServiceHealth | None:
-        for reply in self.session.get(keys.health(robot, service), timeout=timeout):
-            if reply.ok is None:
-                continue
-            try:
-                return decode(reply.ok.payload.to_bytes(), ServiceHealth)
-            except DecodeError:
-                return None
-        return None
+        return health.ask(self.session, robot, service, timeout)
 
     def wait_alive(self, robot: str, services: list[str] | tuple[str, ...], timeout: float = 30.0) -> set[str]:
         """Block until all ``services`` of ``robot`` are alive; return the missing ones on timeout."""

@@ -1,6 +1,6 @@
 """`biped status`: which services of a robot are alive (liveliness), with their health.
 
-A service that handled ticks but none for STALLED_AFTER_S is shown ``stalled`` (a stack that
+A service that handled ticks but none for ``health.STALLED_AFTER_S`` is shown ``stalled`` (a stack that
 stopped stepping: a dead or stuck peer upstream); messages dropped as malformed or rejected
 are counted in ``bad`` and listed per key and reason below the table.
 """
@@ -14,18 +14,10 @@ import msgspec
 import zenoh
 
 from orchestrator.stack import SERVICES, BusClient, endpoint_reachable
-from interfaces import ServiceHealth
 from interfaces.robot import CONTROL_DT
 from services.runtime.config import RuntimeConfig
+from services.runtime.health import state_of
 from services.runtime.security import CredentialsError, one_line
-
-STALLED_AFTER_S = 2.0  # wall seconds without a handled tick
-
-
-def state_of(h: ServiceHealth) -> str:
-    """'stalled' if the service handled ticks once but none for STALLED_AFTER_S, else 'alive'."""
-    return "stalled" if h.since_last_tick_s > STALLED_AFTER_S else "alive"
-
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default=None, help="robot namespace (default BIPED_ROBOT or r0)")
