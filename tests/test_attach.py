@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import os
+import socket
 import sqlite3
 import subprocess
 import sys
+import time
 
 import msgspec
 import pytest
@@ -14,7 +16,7 @@ from interfaces import mode_services
 from orchestrator import campaign as campaign_file
 from orchestrator.campaign_runner import CampaignFailed, survey_attached
 from orchestrator.results import DB_NAME
-from orchestrator.stack import LocalStack
+from orchestrator.stack import LocalStack, endpoint_reachable
 from services.runtime.command import startup_command
 from services.runtime.params import ParamsError, digest
 
@@ -34,6 +36,12 @@ window = 2.0
 settle = 2.0
 jitter = 0.3
 {extra}"""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def campaign(tmp_path, modes=("open_loop", "analytic"), count=2, extra="", name="attached"):
@@ -63,9 +71,17 @@ def test_a_params_digest_tells_parameters_apart():
 
 @pytest.mark.integration
 def test_a_campaign_attaches_to_a_running_stack_after_checking_it(tmp_path, private_config):
+    """The stack's router and the campaign's are two routers joined (`biped router --join`), as on two hosts."""
     config = private_config("att")
-    env = {**os.environ, "BIPED_ZENOH_CONNECT": config.endpoints[0]}
-    with LocalStack(config, mode_services("analytic"), tmp_path / "stack"):
+    other = f"tcp/127.0.0.1:{free_port()}"
+    env = {**os.environ, "BIPED_ZENOH_CONNECT": other, "BIPED_ZENOH_CREDENTIALS": ""}
+    with LocalStack(config, mode_services("analytic"), tmp_path / "stack"), \
+            subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "router", "--listen", other,
+                              "--join", config.endpoints[0]], env=env, stdout=subprocess.DEVNULL) as router:
+        deadline = time.monotonic() + 15
+        while not endpoint_reachable(other):
+            assert router.poll() is None and time.monotonic() < deadline, "the second router did not start"
+            time.sleep(0.05)
         path, c = campaign(tmp_path)
         assert survey_attached(c, ["att"], c.modes, config) == "attached att (sim plant, lockstep)"
         with pytest.raises(CampaignFailed, match="learned learn from zero"):
@@ -92,3 +108,4 @@ def test_a_campaign_attaches_to_a_running_stack_after_checking_it(tmp_path, priv
                                  env=env, capture_output=True, text=True, timeout=60)
         assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1, refused.stderr
         assert "other capture_step parameters" in refused.stderr and not (tmp_path / "o2" / DB_NAME).exists()
+        router.terminate()
