@@ -2,23 +2,28 @@
 
 raw_rtf   BipedSim stepping the standing robot (standing targets) in this process
 loop_rtf  a lockstep `biped trial` through the real services (router, plant,
-          motion, and the controllers of ``--mode``), walking in place
+          motion, and the controllers of ``--mode``), walking in place, with the services'
+          Zenoh links of ``--links`` (router: two hops per message; peer: one)
 Both measured in the same run, so ``loop_over_raw`` compares like with like.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 from interfaces import MODES
 from orchestrator.trial import run_trial
 from plant.sim.biped_sim import BipedSim, standing_pose
+from services.runtime.config import LINKS, RuntimeConfig
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated time of each measurement, s")
     parser.add_argument("--mode", choices=MODES, default="open_loop", help="controller stack of the loop")
+    parser.add_argument("--links", choices=LINKS, default=None,
+                        help="Zenoh links of the services (default BIPED_ZENOH_LINKS or router)")
 
 
 def raw_rtf(seconds: float) -> float:
@@ -34,7 +39,8 @@ def raw_rtf(seconds: float) -> float:
 
 def run(args: argparse.Namespace) -> dict:
     raw = raw_rtf(args.seconds)
-    trial = run_trial(args.mode, duration=args.seconds, seed=0, health=True)
+    config = RuntimeConfig.from_env(robot=f"trial{os.getpid()}", links=args.links)
+    trial = run_trial(args.mode, duration=args.seconds, seed=0, config=config, health=True)
     tick_ms = 10.0 / trial["loop_rtf"]
     handlers = sum(trial["handler_p50_ms"].values())
     return {
@@ -42,6 +48,7 @@ def run(args: argparse.Namespace) -> dict:
         "loop_rtf": trial["loop_rtf"],
         "loop_over_raw": round(trial["loop_rtf"] / raw, 3),
         "mode": args.mode,
+        "links": config.links,
         # where a lockstep tick's wall time goes: the handlers run one after the other,
         # the rest is the bus (serialisation, router hops, wake-ups)
         "tick_ms": round(tick_ms, 3),
