@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 import subprocess
@@ -49,7 +50,78 @@ def bus(tmp_path: Path):
         p.wait(timeout=5)
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def private_config():
     """Factory: a RuntimeConfig on a free 127.0.0.1 port (the stack starts its own router there)."""
     return lambda robot: RuntimeConfig(endpoints=(f"tcp/127.0.0.1:{free_port()}",), robot=robot)
+
+
+# ------------------------------------------------------------------ tiny campaign files
+#: the smallest campaign the end-to-end tests run: one open-loop worker, a push every ~2.2 s of plant time
+#: after a 5.5 s start-up (the CPG's stand + ramp), 0.5 N s survived and 5 N s not
+TINY_CAMPAIGN = {
+    "name": "t", "modes": ["open_loop"], "seed": 3,
+    "walk": {"startup": 5.5},
+    "push": {"count": 4, "impulse": {"values": [0.5, 5.0]}, "window": 1.5, "settle": 2.0, "jitter": 0.4},
+}
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"no TOML for {v!r}")
+
+
+def _merged(base: dict, fields: dict) -> dict:
+    """``base`` with ``fields`` merged in, tables (dicts) key by key; a value None removes the key."""
+    out = dict(base)
+    for k, v in fields.items():
+        if v is None:
+            out.pop(k, None)
+        elif isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merged(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def campaign_toml(**fields) -> str:
+    """The TOML text of TINY_CAMPAIGN with ``fields`` merged in (``push={"count": 6}`` changes one key of
+    [push]; ``walk=None`` drops [walk]). Top-level tables are [sections], the tables of [params] are
+    [params.<name>] sections, any other table is inline (``impulse = { values = [0.5, 5.0] }``)."""
+    c = _merged(TINY_CAMPAIGN, fields)
+    lines = [f"{k} = {_toml_value(v)}" for k, v in c.items() if not isinstance(v, dict)]
+
+    def section(name: str, table: dict, subsections: bool) -> None:
+        own = [f"{k} = {_toml_value(v)}" for k, v in table.items() if not (subsections and isinstance(v, dict))]
+        if own or not table:
+            lines.extend([f"[{name}]", *own])
+        for k, v in table.items():
+            if subsections and isinstance(v, dict):
+                section(f"{name}.{k}", v, True)
+
+    for k, v in c.items():
+        if isinstance(v, dict):
+            section(k, v, subsections=k == "params")
+    return "\n".join(lines) + "\n"
+
+
+@pytest.fixture
+def tiny_campaign(tmp_path: Path):
+    """Factory: ``tiny_campaign(**fields)`` writes campaign_toml(**fields) to ``tmp_path/c.toml`` (or
+    ``tiny_campaign(file_name, **fields)``) and returns its path; ``tiny_campaign.text(**fields)`` is the text."""
+    def write(file_name: str = "c.toml", /, **fields) -> Path:
+        path = tmp_path / file_name
+        path.write_text(campaign_toml(**fields))
+        return path
+
+    write.text = campaign_toml
+    return write

@@ -4,6 +4,7 @@ walks on. Also: a forged tick cannot stall the lockstep, a stall is reported, a 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -83,10 +84,10 @@ class Probe:
         self.session.close()
 
 
-@pytest.fixture
-def analytic_stack(tmp_path, private_config):
-    config = private_config("val")
-    stack = LocalStack(config, mode_services("analytic"), tmp_path)
+@contextlib.contextmanager
+def walking_analytic_stack(config, run_dir):
+    """(stack, probe): an analytic stack that steps, and a probe on its bus; stopped at the end."""
+    stack = LocalStack(config, mode_services("analytic"), run_dir)
     stack.start()
     probe = Probe(config)
     probe.put(keys.command(config.robot), encode(WalkCommand(tick=0, t=0.0, mode="analytic")))
@@ -96,6 +97,50 @@ def analytic_stack(tmp_path, private_config):
     finally:
         probe.close()
         stack.stop()
+
+
+@pytest.fixture(scope="module")
+def shared_stack(tmp_path_factory, private_config):
+    """One walking stack for the tests below (the tests of this module that run without it come first: a
+    lockstep stack steps at full speed till the module ends). What each test feeds it is counted under keys
+    and reasons of its own, so each test's counts are its own; the last one freezes and thaws a service."""
+    with walking_analytic_stack(private_config("val"), tmp_path_factory.mktemp("val")) as stack_probe:
+        yield stack_probe
+
+
+@pytest.fixture
+def analytic_stack(shared_stack):
+    stack, probe = shared_stack
+    assert all(proc.poll() is None for proc in stack.processes.values()), "a service of the shared stack died"
+    assert probe.ticks_advance(10), "the shared stack does not step"
+    return shared_stack
+
+
+def test_an_invalid_output_is_not_published(bus):
+    """A core that computes NaN: its service does not publish it, and counts it."""
+    from interfaces import LearnedOffsets
+    from services.runtime import Service
+
+    config = bus[0]
+    key = keys.offsets(config.robot)
+    got: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+    svc = Service("learning", config=config)
+    listener = zenoh.open(config.zenoh_config("client"))
+    sub = listener.declare_subscriber(key, lambda s: got.put(s.payload.to_bytes()))
+    try:
+        pub = svc.publisher(key)
+        time.sleep(0.5)  # the route is up
+        assert not pub.put(LearnedOffsets(tick=1, t=0.01, d_step=[math.nan, 0.0]))
+        assert not pub.put(LearnedOffsets(tick=1, t=0.01, d_step=[0.0, 0.0], d_time=5.0))  # beyond +-2 s
+        assert pub.put(LearnedOffsets(tick=2, t=0.02, d_step=[0.01, 0.0]))
+        assert decode(got.get(timeout=5), LearnedOffsets).tick == 2
+        assert got.empty()
+        health = svc.health()
+        assert health.rejected_out == {key: 2} and health.msgs_out == {key: 1}
+    finally:
+        sub.undeclare()
+        listener.close()
+        svc.close()
 
 
 def nan_everywhere(msg) -> dict:
@@ -173,7 +218,7 @@ def test_a_push_is_acknowledged_and_a_push_above_the_limit_refused(analytic_stac
     assert p.rejected("plant", keys.push(r), "tick_ahead") == 1
 
 
-def test_a_stalled_stack_is_reported_within_seconds(analytic_stack, tmp_path):
+def test_a_stalled_stack_is_reported_within_seconds(analytic_stack):
     stack, p = analytic_stack
     os.kill(stack.processes["motion"].pid, signal.SIGSTOP)  # frozen, not dead: liveliness may not tell
     try:
@@ -192,30 +237,3 @@ def test_a_stalled_stack_is_reported_within_seconds(analytic_stack, tmp_path):
         assert "stalled" in text and "no tick handled for" in text
     finally:
         os.kill(stack.processes["motion"].pid, signal.SIGCONT)
-
-
-def test_an_invalid_output_is_not_published(bus):
-    """A core that computes NaN: its service does not publish it, and counts it."""
-    from interfaces import LearnedOffsets
-    from services.runtime import Service
-
-    config = bus[0]
-    key = keys.offsets(config.robot)
-    got: queue.SimpleQueue[bytes] = queue.SimpleQueue()
-    svc = Service("learning", config=config)
-    listener = zenoh.open(config.zenoh_config("client"))
-    sub = listener.declare_subscriber(key, lambda s: got.put(s.payload.to_bytes()))
-    try:
-        pub = svc.publisher(key)
-        time.sleep(0.5)  # the route is up
-        assert not pub.put(LearnedOffsets(tick=1, t=0.01, d_step=[math.nan, 0.0]))
-        assert not pub.put(LearnedOffsets(tick=1, t=0.01, d_step=[0.0, 0.0], d_time=5.0))  # beyond +-2 s
-        assert pub.put(LearnedOffsets(tick=2, t=0.02, d_step=[0.01, 0.0]))
-        assert decode(got.get(timeout=5), LearnedOffsets).tick == 2
-        assert got.empty()
-        health = svc.health()
-        assert health.rejected_out == {key: 2} and health.msgs_out == {key: 1}
-    finally:
-        sub.undeclare()
-        listener.close()
-        svc.close()

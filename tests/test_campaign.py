@@ -16,51 +16,42 @@ import pytest
 
 from orchestrator import campaign as cf
 
-GOOD = """
-name = "t"
-modes = ["open_loop"]
-seed = 3
-[walk]
-startup = 5.5
-[push]
-count = {count}
-impulse = {{ values = [0.5, 5.0] }}
-window = 1.5
-settle = 2.0
-jitter = 0.4
-"""
-
-
 def write(tmp_path: Path, text: str) -> Path:
     p = tmp_path / "c.toml"
     p.write_text(text)
     return p
 
 
-@pytest.mark.parametrize("text, key", [
-    (GOOD.format(count=2).replace("seed = 3", 'seed = "x"'), "seed"),  # wrong type
-    (GOOD.format(count=2) + "colour = 1\n", "colour"),  # unknown key
-    (GOOD.format(count=2).replace("[0.5, 5.0]", "[-0.5, 5.0]"), "push.impulse.values"),  # negative impulse
-    (GOOD.format(count=2).replace('modes = ["open_loop"]\n', ""), "modes"),  # missing mode
-    (GOOD.format(count=2).replace('["open_loop"]', '["walking"]'), "modes"),  # unknown mode
-    (GOOD.format(count=2).replace("settle = 2.0", "settle = 1.0"), "push.settle"),  # outcome window overlap
-    (GOOD.format(count=2).replace("window = 1.5", "window = "), "syntax"),  # not TOML
-    (GOOD.format(count=2) + '[params.learner]\ntheta_source = "imu"\n', "params.learner.theta_source"),  # unknown source
-    (GOOD.format(count=2) + '[params.learner.gradient]\nquiet = 0.1\n', "params.learner.gradient"),  # unknown field
-    (GOOD.format(count=2) + '[params.cpg]\nstep_freq = "fast"\n', "params.cpg.step_freq"),  # wrong type
-    (GOOD.format(count=2) + '[params.sim]\nlatency_ticks = -1\n', "params.sim.latency_ticks"),  # out of range
-    (GOOD.format(count=2) + '[learning]\neta = 0.2\n', "learning"),  # the old table is unknown
-])
-def test_malformed_campaign_names_file_key_reason(tmp_path, text, key):
-    path = write(tmp_path, text)
+# edits of the tiny campaign (conftest.campaign_toml, 2 pushes) that make it malformed, and the key they name
+MALFORMED = [
+    (lambda t: t.replace("seed = 3", 'seed = "x"'), "seed"),  # wrong type
+    (lambda t: t + "colour = 1\n", "colour"),  # unknown key
+    (lambda t: t.replace("[0.5, 5.0]", "[-0.5, 5.0]"), "push.impulse.values"),  # negative impulse
+    (lambda t: t.replace('modes = ["open_loop"]\n', ""), "modes"),  # missing mode
+    (lambda t: t.replace('["open_loop"]', '["walking"]'), "modes"),  # unknown mode
+    (lambda t: t.replace("settle = 2.0", "settle = 1.0"), "push.settle"),  # outcome window overlap
+    (lambda t: t.replace("window = 1.5", "window = "), "syntax"),  # not TOML
+    (lambda t: t + '[params.learner]\ntheta_source = "imu"\n', "params.learner.theta_source"),  # unknown source
+    (lambda t: t + '[params.learner.gradient]\nquiet = 0.1\n', "params.learner.gradient"),  # unknown field
+    (lambda t: t + '[params.cpg]\nstep_freq = "fast"\n', "params.cpg.step_freq"),  # wrong type
+    (lambda t: t + '[params.sim]\nlatency_ticks = -1\n', "params.sim.latency_ticks"),  # out of range
+    (lambda t: t + '[learning]\neta = 0.2\n', "learning"),  # the old table is unknown
+]
+
+
+@pytest.mark.parametrize("edit, key", MALFORMED, ids=[f"{i}-{key}" for i, (_, key) in enumerate(MALFORMED)])
+def test_malformed_campaign_names_file_key_reason(tmp_path, tiny_campaign, edit, key):
+    text = tiny_campaign.text(push={"count": 2})
+    assert edit(text) != text  # the edit applies to this text
+    path = write(tmp_path, edit(text))
     with pytest.raises(cf.CampaignError) as err:
         cf.load(path)
     message = str(err.value)
     assert "\n" not in message and message.startswith(str(path)) and key in message
 
 
-def test_malformed_campaign_exits_2_with_one_line_and_starts_nothing(tmp_path):
-    path = write(tmp_path, GOOD.format(count=2).replace("[0.5, 5.0]", "[-0.5, 5.0]"))
+def test_malformed_campaign_exits_2_with_one_line_and_starts_nothing(tmp_path, tiny_campaign):
+    path = write(tmp_path, tiny_campaign.text(push={"count": 2}).replace("[0.5, 5.0]", "[-0.5, 5.0]"))
     out = tmp_path / "out"
     proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "campaign", "run", str(path), "--out", str(out)],
                           capture_output=True, text=True, timeout=60)
@@ -69,7 +60,7 @@ def test_malformed_campaign_exits_2_with_one_line_and_starts_nothing(tmp_path):
     assert not out.exists()
 
 
-def test_params_tables_reach_every_service_through_biped_params(tmp_path):
+def test_params_tables_reach_every_service_through_biped_params(tmp_path, tiny_campaign):
     """A campaign's [params.*] tables are the services' parameters: each service's section of BIPED_PARAMS
     (what ServiceBackend and `biped trial` hand the stack) decodes to the file's values, the rest defaults."""
     from orchestrator.params import StackParams, service_env
@@ -80,7 +71,8 @@ def test_params_tables_reach_every_service_through_biped_params(tmp_path):
     from services.motion.cpg import CPGParams
     from services.runtime.params import section_from_env
 
-    text = (GOOD.format(count=2) + '[params.learner]\neta = 0.2\ndimensions = ["sagittal"]\ntheta_source = "trunk"\n'
+    text = (tiny_campaign.text(push={"count": 2})
+            + '[params.learner]\neta = 0.2\ndimensions = ["sagittal"]\ntheta_source = "trunk"\n'
             'use_phase = true\ninit_D = 3.0\n[params.learner.gradient]\nlean_deadband = 0.03\n'
             '[params.cpg]\ncarry_urgency = true\n[params.sim]\nlatency_ticks = 2\n'
             '[params.capture_step]\nsagittal_gain = 0.6\n[params.estimator]\nattitude_source = "accelerometer"\n')
@@ -96,7 +88,7 @@ def test_params_tables_reach_every_service_through_biped_params(tmp_path):
     assert (p.gradient.lean_deadband, p.gradient.quiet_band) == (0.03, LearnerParams().gradient.quiet_band)
     assert (got["cpg"].carry_urgency, got["sim"].latency_ticks, got["capture_step"].sagittal_gain,
             got["estimator"].attitude_source) == (True, 2, 0.6, "accelerometer")
-    assert cf.load(write(tmp_path, GOOD.format(count=2)))[0].params == StackParams()
+    assert cf.load(tiny_campaign(push={"count": 2}))[0].params == StackParams()
 
 
 @pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "campaigns").glob("*.toml")), ids=lambda p: p.name)
@@ -105,8 +97,8 @@ def test_the_shipped_campaign_files_are_valid(path):
     assert len(cf.plan(c)) == len(c.modes) * c.repeats * c.push.count
 
 
-def test_plan_is_paired_across_modes_and_reproducible(tmp_path):
-    c, digest = cf.load(write(tmp_path, GOOD.format(count=6).replace('["open_loop"]', '["open_loop", "analytic"]')))
+def test_plan_is_paired_across_modes_and_reproducible(tiny_campaign):
+    c, digest = cf.load(tiny_campaign(modes=["open_loop", "analytic"], push={"count": 6}))
     plan = cf.plan(c)
     by_mode = {m: [(p.impulse, p.delay) for p in plan if p.mode == m] for m in c.modes}
     assert by_mode["open_loop"] == by_mode["analytic"] and len(plan) == 12
@@ -155,9 +147,9 @@ def kill_tree_leftovers(out: Path) -> None:
 
 
 @pytest.mark.integration
-def test_small_campaign_end_to_end_writes_database_and_figure(tmp_path, private_config):
+def test_small_campaign_end_to_end_writes_database_and_figure(tmp_path, private_config, tiny_campaign):
     out = tmp_path / "out"
-    proc = start_campaign(write(tmp_path, GOOD.format(count=4)), out, campaign_env(private_config, tmp_path))
+    proc = start_campaign(tiny_campaign(push={"count": 4}), out, campaign_env(private_config, tmp_path))
     text, _ = proc.communicate(timeout=240)
     assert proc.returncode == 0, text
     got = rows(out)
@@ -168,9 +160,9 @@ def test_small_campaign_end_to_end_writes_database_and_figure(tmp_path, private_
 
 
 @pytest.mark.integration
-def test_sigkill_orchestrator_then_resume_stores_every_push_once(tmp_path, private_config):
+def test_sigkill_orchestrator_then_resume_stores_every_push_once(tmp_path, private_config, tiny_campaign):
     out, env = tmp_path / "out", campaign_env(private_config, tmp_path)
-    path = write(tmp_path, GOOD.format(count=6))
+    path = tiny_campaign(push={"count": 6})
     proc = start_campaign(path, out, env)
     try:
         wait_rows(out, 2, proc, timeout=180)
@@ -186,9 +178,9 @@ def test_sigkill_orchestrator_then_resume_stores_every_push_once(tmp_path, priva
 
 
 @pytest.mark.integration
-def test_sigkill_a_service_marks_the_push_invalid_and_the_campaign_completes(tmp_path, private_config):
+def test_sigkill_a_service_marks_the_push_invalid_and_the_campaign_completes(tmp_path, private_config, tiny_campaign):
     out, env = tmp_path / "out", campaign_env(private_config, tmp_path)
-    proc = start_campaign(write(tmp_path, GOOD.format(count=5)), out, env)
+    proc = start_campaign(tiny_campaign(push={"count": 5}), out, env)
     try:
         wait_rows(out, 1, proc, timeout=180)
         os.kill(int((out / "logs" / "t-w0" / "motion.pid").read_text()), signal.SIGKILL)
@@ -201,27 +193,15 @@ def test_sigkill_a_service_marks_the_push_invalid_and_the_campaign_completes(tmp
         kill_tree_leftovers(out)
 
 
-LEARNING = """
-name = "tl"
-modes = ["learned_only"]
-seed = 2
-[walk]
-startup = 5.5
-[push]
-count = 5
-impulse = { values = [0.5] }
-window = 1.5
-settle = 2.0
-jitter = 0.4
-[params.learner]
-eta = 0.3
-"""
+#: one learning run (learned_only from zero) of 0.5 N s pushes
+LEARNING = {"name": "tl", "modes": ["learned_only"], "seed": 2, "push": {"count": 5, "impulse": {"values": [0.5]}},
+            "params": {"learner": {"eta": 0.3}}}
 
 
 @pytest.mark.integration
-def test_sigkill_learning_service_restarts_with_its_saved_model(tmp_path, private_config):
+def test_sigkill_learning_service_restarts_with_its_saved_model(tmp_path, private_config, tiny_campaign):
     out, env = tmp_path / "out", campaign_env(private_config, tmp_path)
-    proc = start_campaign(write(tmp_path, LEARNING), out, env)
+    proc = start_campaign(tiny_campaign(**LEARNING), out, env)
     try:
         current = out / "models" / "learned_only-r0" / "tl-w0" / "current"
         wait_rows(out, 2, proc, timeout=180)
@@ -239,34 +219,23 @@ def test_sigkill_learning_service_restarts_with_its_saved_model(tmp_path, privat
         kill_tree_leftovers(out)
 
 
-REPRODUCIBLE = """
-name = "tr"
-modes = ["open_loop", "learned_only"]
-seed = 3
-repeats = 2
-[walk]
-startup = 5.5
-[push]
-count = 3
-impulse = { values = [2.5, 0.8, 2.0] }
-window = 1.5
-settle = 2.0
-jitter = 0.9
-[params.learner]
-eta = 0.5
-"""
+REPRODUCIBLE = {"name": "tr", "modes": ["open_loop", "learned_only"], "seed": 3, "repeats": 2,
+                "push": {"count": 3, "impulse": {"values": [2.5, 0.8, 2.0]}, "jitter": 0.9},
+                "params": {"learner": {"eta": 0.5}}}
 
 
 @pytest.mark.integration
-def test_a_campaign_rerun_measures_the_same_pushes(tmp_path, private_config):
+def test_a_campaign_rerun_measures_the_same_pushes(tmp_path, private_config, tiny_campaign):
     """Lockstep trials seeded by their block (not by which worker ran them when), learning swapped at fixed
-    ticks: two runs of one campaign file with two workers store the same outcomes, push for push; and the
-    in-process backend (--in-process) stores the same database rows as the service processes."""
+    ticks: a run of a campaign file on the service processes with two workers stores the same outcomes, push
+    for push, as the in-process backend (--in-process: each worker a process running the chain in one thread,
+    no bus, no timing), the reference any re-run is held to."""
     outcomes, records = {}, {}
-    for run, extra in (("a", ()), ("b", ()), ("inproc", ("--in-process",))):
+    path = tiny_campaign(**REPRODUCIBLE)
+    for run, extra in (("a", ()), ("inproc", ("--in-process",))):
         out, env = tmp_path / run, campaign_env(private_config, tmp_path / run)
         env["BIPED_PARAMS"] = '{"cpg": {"step_freq": 3.0}}'  # the campaign hands its own tree: this one is unseen
-        proc = start_campaign(write(tmp_path, REPRODUCIBLE), out, env, "--workers", "2", *extra)
+        proc = start_campaign(path, out, env, "--workers", "2", *extra)
         try:
             text, _ = proc.communicate(timeout=400)
             assert proc.returncode == 0, text
@@ -280,7 +249,7 @@ def test_a_campaign_rerun_measures_the_same_pushes(tmp_path, private_config):
         con.close()
     assert len(outcomes["a"]) == 12 and all(r[3] == 1 for r in outcomes["a"])
     assert 0 < sum(r[4] for r in outcomes["a"]) < 12  # some pushes fell, some did not
-    assert outcomes["a"] == outcomes["b"] == outcomes["inproc"]
+    assert outcomes["a"] == outcomes["inproc"]
     from orchestrator.params import StackParams, resolve, to_builtins
 
     stored = json.loads(records["a"][0])
@@ -289,11 +258,11 @@ def test_a_campaign_rerun_measures_the_same_pushes(tmp_path, private_config):
     assert stored["cpg"] == to_builtins(StackParams().cpg)
 
 
-def test_in_process_resume_replays_a_learning_run_cut_short(tmp_path):
+def test_in_process_resume_replays_a_learning_run_cut_short(tmp_path, tiny_campaign):
     """A learning run interrupted in the middle cannot go on learning identically: the resume discards its
     stored pushes (one line, moved to discarded_pushes) and replays it from its first push, storing the same
     outcomes as the uninterrupted run."""
-    path, out = write(tmp_path, LEARNING.replace("count = 5", "count = 2")), tmp_path / "out"
+    path, out = tiny_campaign(**{**LEARNING, "push": {**LEARNING["push"], "count": 2}}), tmp_path / "out"
     cli = [sys.executable, "-m", "orchestrator.cli", "campaign", "run", str(path), "--out", str(out), "--in-process"]
     first = subprocess.run(cli, capture_output=True, text=True, timeout=300)
     assert first.returncode == 0, first.stdout + first.stderr

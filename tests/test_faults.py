@@ -19,9 +19,10 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from interfaces import mode_services
+from interfaces import GroundTruth, decode, keys, mode_services
 from orchestrator.link import Liveliness
-from orchestrator.stack import LocalStack, proc_state
+from orchestrator.stack import LocalStack, endpoint_reachable, proc_state
+from services.runtime.config import RuntimeConfig
 
 pytestmark = pytest.mark.integration
 DETECT_S = 2.0  # the bound on every detection, s
@@ -82,6 +83,34 @@ def wait_for(predicate, timeout: float, step: float = 0.01) -> float | None:
             return time.monotonic() - t0
         time.sleep(step)
     return None
+
+
+class Endpoint(str):
+    """A free 127.0.0.1 endpoint for a test's own router (the ``endpoint`` fixture); ``watch(proc)`` registers a
+    process the test starts."""
+
+    procs: list[subprocess.Popen]
+
+    def watch(self, proc: subprocess.Popen) -> subprocess.Popen:
+        self.procs.append(proc)
+        return proc
+
+    def reap(self) -> None:
+        """Kill what the test left running: its watched processes, then anything else on its endpoint."""
+        for proc in self.procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate(timeout=10)
+        kill_all(on_endpoint(self))
+
+
+@pytest.fixture
+def endpoint(private_config):
+    """An Endpoint; whatever of the test still runs is killed at the end, whatever happened."""
+    e = Endpoint(private_config("unused").endpoints[0])
+    e.procs = []
+    yield e
+    e.reap()
 
 
 @pytest.fixture
@@ -171,13 +200,14 @@ def trial_argv(*extra: str) -> list[str]:
     return [sys.executable, "-m", "orchestrator.cli", "trial", "--mode", "open_loop", *extra]
 
 
-def trial_env(private_config) -> tuple[dict, str]:
-    endpoint = private_config("unused").endpoints[0]
-    return {**os.environ, "BIPED_ZENOH_CONNECT": endpoint}, endpoint
+def trial_env(endpoint: str) -> dict:
+    return {**os.environ, "BIPED_ZENOH_CONNECT": endpoint}
 
 
-def wait_trial_stack(proc: subprocess.Popen, names=("motion", "plant"), timeout: float = 60.0) -> dict[str, int]:
-    """The service pids of a running `biped trial` once it walks (its router and services are its children)."""
+def wait_trial_stack(proc: subprocess.Popen, endpoint: str, names=("motion", "plant"), timeout: float = 60.0
+                     ) -> dict[str, int]:
+    """The service pids of a running `biped trial` once it records: its router and services are its children,
+    and the plant steps the episode of the trial's Reset (ground truth of episode 1 of robot trial<pid>)."""
     found: dict[str, int] = {}
 
     def up() -> bool:
@@ -189,31 +219,35 @@ def wait_trial_stack(proc: subprocess.Popen, names=("motion", "plant"), timeout:
         return set(found) == {*names, "router"}
 
     assert wait_for(up, timeout, 0.1) is not None and proc.poll() is None, found
-    time.sleep(6.0)  # the stack is started and the trial is recording (start-up ~2 s)
+    assert wait_for(lambda: endpoint_reachable(endpoint), timeout, 0.1) is not None, f"no router on {endpoint}"
+    config = RuntimeConfig(endpoints=(endpoint,), robot=f"trial{proc.pid}")
+    episodes: list[int] = []
+    session = zenoh.open(config.zenoh_config("client"))
+    try:
+        sub = session.declare_subscriber(keys.truth(config.robot), lambda s: episodes.append(
+            decode(s.payload.to_bytes(), GroundTruth).episode))
+        recording = wait_for(lambda: any(e >= 1 for e in episodes) or proc.poll() is not None, timeout, 0.05)
+        sub.undeclare()
+    finally:
+        session.close()
+    assert recording is not None and proc.poll() is None, f"the trial does not record (episodes seen {set(episodes)})"
     return found
 
 
-def test_biped_trial_with_a_killed_service_exits_with_one_line_naming_it(tmp_path, private_config):
-    env, endpoint = trial_env(private_config)
-    proc = subprocess.Popen(trial_argv("--duration", "600"), env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        pids = wait_trial_stack(proc)
-        t0 = time.monotonic()
-        os.kill(pids["motion"], signal.SIGKILL)
-        out, err = proc.communicate(timeout=30)
-        took = time.monotonic() - t0
-        print(f"\nbiped trial exited {took:.2f} s after kill -9 of motion (incl. tear-down): {err.strip()}")
-        assert proc.returncode == 1
-        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
-        assert f"service motion of trial{proc.pid} died (pid {pids['motion']}, exit -9)" in err
-        assert took < DETECT_S + 4.0  # detection + stopping the rest (SIGTERM, at most 3 s)
-        assert wait_for(lambda: not on_endpoint(endpoint), 5.0) is not None
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate(timeout=10)
-        kill_all(on_endpoint(endpoint))
+def test_biped_trial_with_a_killed_service_exits_with_one_line_naming_it(endpoint):
+    proc = endpoint.watch(subprocess.Popen(trial_argv("--duration", "600"), env=trial_env(endpoint),
+                                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    pids = wait_trial_stack(proc, endpoint)
+    t0 = time.monotonic()
+    os.kill(pids["motion"], signal.SIGKILL)
+    out, err = proc.communicate(timeout=30)
+    took = time.monotonic() - t0
+    print(f"\nbiped trial exited {took:.2f} s after kill -9 of motion (incl. tear-down): {err.strip()}")
+    assert proc.returncode == 1
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert f"service motion of trial{proc.pid} died (pid {pids['motion']}, exit -9)" in err
+    assert took < DETECT_S + 4.0  # detection + stopping the rest (SIGTERM, at most 3 s)
+    assert wait_for(lambda: not on_endpoint(endpoint), 5.0) is not None
 
 
 # ------------------------------------------------------------------ 3: stacks die with the orchestrator
@@ -233,88 +267,61 @@ time.sleep(600)
 """
 
 
-def test_kill9_of_the_orchestrator_kills_its_stack(tmp_path, private_config):
+def test_kill9_of_the_orchestrator_kills_its_stack(tmp_path, endpoint):
     """A process that started a leashed stack (from a thread that has ended since) is killed -9: its router,
     services and the learning worker exit within a few seconds."""
-    endpoint = private_config("unused").endpoints[0]
-    proc = subprocess.Popen([sys.executable, "-c", STARTER, endpoint, str(tmp_path)], stdout=subprocess.PIPE,
-                            text=True)
-    try:
-        pids = json.loads(proc.stdout.readline())
-        assert set(pids) == {*mode_services("learned"), "router"}
-        pids["learning worker"] = next(c for c in children(pids["learning"]) if "spawn_main" in cmdline(c))
-        time.sleep(1.0)
-        assert all(running(p) for p in pids.values())
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=5)
-        gone = wait_for(lambda: not any(running(p) for p in pids.values()), 10.0, 0.05)
-        print(f"\norchestrator kill -9 -> its {len(pids)} processes gone after {gone} s")
-        assert gone is not None, {n: proc_state(p) for n, p in pids.items()}
-        assert wait_for(lambda: not on_endpoint(endpoint), 3.0) is not None, [cmdline(p) for p in on_endpoint(endpoint)]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        kill_all(on_endpoint(endpoint))
+    proc = endpoint.watch(subprocess.Popen([sys.executable, "-c", STARTER, endpoint, str(tmp_path)],
+                                           stdout=subprocess.PIPE, text=True))
+    pids = json.loads(proc.stdout.readline())
+    assert set(pids) == {*mode_services("learned"), "router"}
+    pids["learning worker"] = next(c for c in children(pids["learning"]) if "spawn_main" in cmdline(c))
+    time.sleep(1.0)
+    assert all(running(p) for p in pids.values())
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=5)
+    gone = wait_for(lambda: not any(running(p) for p in pids.values()), 10.0, 0.05)
+    print(f"\norchestrator kill -9 -> its {len(pids)} processes gone after {gone} s")
+    assert gone is not None, {n: proc_state(p) for n, p in pids.items()}
+    assert wait_for(lambda: not on_endpoint(endpoint), 3.0) is not None, [cmdline(p) for p in on_endpoint(endpoint)]
 
 
-def test_kill9_of_biped_trial_kills_its_stack(private_config):
-    env, endpoint = trial_env(private_config)
-    proc = subprocess.Popen(trial_argv("--duration", "600"), env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    try:
-        pids = wait_trial_stack(proc)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=5)
-        gone = wait_for(lambda: not any(running(p) for p in pids.values()), 10.0, 0.05)
-        print(f"\nbiped trial kill -9 -> router and services gone after {gone} s")
-        assert gone is not None and wait_for(lambda: not on_endpoint(endpoint), 3.0) is not None
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        kill_all(on_endpoint(endpoint))
+def test_kill9_of_biped_trial_kills_its_stack(endpoint):
+    proc = endpoint.watch(subprocess.Popen(trial_argv("--duration", "600"), env=trial_env(endpoint),
+                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    pids = wait_trial_stack(proc, endpoint)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=5)
+    gone = wait_for(lambda: not any(running(p) for p in pids.values()), 10.0, 0.05)
+    print(f"\nbiped trial kill -9 -> router and services gone after {gone} s")
+    assert gone is not None and wait_for(lambda: not on_endpoint(endpoint), 3.0) is not None
 
 
-def test_biped_up_stack_outlives_the_command(tmp_path, private_config):
-    env, endpoint = trial_env(private_config)
-    env["BIPED_RUN_DIR"] = str(tmp_path)
-    try:
-        up = subprocess.run([sys.executable, "-m", "orchestrator.cli", "up", "--services", "motion"], env=env,
-                            capture_output=True, text=True, timeout=60)
-        assert up.returncode == 0, up.stdout + up.stderr
-        pids = [int((tmp_path / "router.pid").read_text()), int((tmp_path / "r0" / "motion.pid").read_text())]
-        time.sleep(3.0)  # longer than a leashed child's grace
-        assert all(running(p) for p in pids)
-        down = subprocess.run([sys.executable, "-m", "orchestrator.cli", "down"], env=env, capture_output=True,
-                              text=True, timeout=30)
-        assert down.returncode == 0 and wait_for(lambda: not any(running(p) for p in pids), 5.0) is not None
-    finally:
-        kill_all(on_endpoint(endpoint))
+def test_biped_up_stack_outlives_the_command(tmp_path, endpoint):
+    env = {**trial_env(endpoint), "BIPED_RUN_DIR": str(tmp_path)}
+    up = subprocess.run([sys.executable, "-m", "orchestrator.cli", "up", "--services", "motion"], env=env,
+                        capture_output=True, text=True, timeout=60)
+    assert up.returncode == 0, up.stdout + up.stderr
+    pids = [int((tmp_path / "router.pid").read_text()), int((tmp_path / "r0" / "motion.pid").read_text())]
+    time.sleep(3.0)  # longer than a leashed child's grace
+    assert all(running(p) for p in pids)
+    down = subprocess.run([sys.executable, "-m", "orchestrator.cli", "down"], env=env, capture_output=True,
+                          text=True, timeout=30)
+    assert down.returncode == 0 and wait_for(lambda: not any(running(p) for p in pids), 5.0) is not None
 
 
 # ------------------------------------------------------------------ 4, 5: faults under a campaign
-TINY = """
-name = "{name}"
-modes = ["open_loop"]
-seed = 3
-workers = 2
-[walk]
-startup = 5.5
-[push]
-count = {count}
-impulse = {{ values = [0.5, 0.6] }}
-window = 1.5
-settle = 2.0
-jitter = 0.4
-"""
 
 
-def start_campaign(tmp_path: Path, name: str, count: int, endpoint: str) -> tuple[subprocess.Popen, Path]:
-    path, out = tmp_path / f"{name}.toml", tmp_path / "out"
-    path.write_text(TINY.format(name=name, count=count))
-    env = {**os.environ, "BIPED_ZENOH_CONNECT": endpoint, "BIPED_RUN_DIR": str(tmp_path / "run")}
+def start_campaign(tiny_campaign, name: str, count: int, endpoint: Endpoint) -> tuple[subprocess.Popen, Path]:
+    """A campaign of ``count`` small pushes (0.5, 0.6 N s) on 2 workers (robots <name>-w0, -w1), on ``endpoint``;
+    the first push of a trial 2 s after its start, in the CPG's ramp (what a push does is not measured here)."""
+    path = tiny_campaign(f"{name}.toml", name=name, workers=2, walk={"startup": 2.0},
+                         push={"count": count, "impulse": {"values": [0.5, 0.6]}})
+    out = path.parent / "out"
+    env = {**os.environ, "BIPED_ZENOH_CONNECT": endpoint, "BIPED_RUN_DIR": str(path.parent / "run")}
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "campaign", "run", str(path), "--out", str(out)],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    return proc, out
+    return endpoint.watch(proc), out
 
 
 def push_rows(out: Path) -> list[tuple]:
@@ -340,57 +347,43 @@ def wait_pushes(out: Path, n: int, proc: subprocess.Popen, timeout: float) -> No
     assert ok is not None and proc.poll() is None, "campaign made no progress"
 
 
-def test_router_killed_under_a_2_worker_campaign_recovers(tmp_path, private_config):
+def test_router_killed_under_a_2_worker_campaign_recovers(tiny_campaign, endpoint):
     """kill -9 of the campaign's router: the runner restarts it, the pushes in flight are stored invalid
     naming the router, the rest measured; it ends in bounded time, every push stored once, nothing left."""
-    endpoint = private_config("unused").endpoints[0]
-    proc, out = start_campaign(tmp_path, "tk", 6, endpoint)
-    try:
-        wait_pushes(out, 1, proc, timeout=120)
-        router = int((out / "logs" / "router.pid").read_text())
-        t0 = time.monotonic()
-        os.kill(router, signal.SIGKILL)
-        text, _ = proc.communicate(timeout=150)
-        print(f"\ncampaign ended {time.monotonic() - t0:.1f} s after kill -9 of the router (exit {proc.returncode})")
-        got = push_rows(out)
-        assert "Traceback" not in text, text[-3000:]
-        assert proc.returncode == 0, text[-3000:]
-        assert [r[0] for r in got] == list(range(6)), got  # each planned push exactly once
-        invalid = [r for r in got if not r[1]]
-        assert 1 <= len(invalid) <= 2 and all(f"router {endpoint} died (pid {router}, exit -9)" in r[2]
-                                              for r in invalid), got
-        assert re.search(r"router \S+ died \(pid \d+, exit -9\); restarting it", text), text[-3000:]
-        assert wait_for(lambda: not on_endpoint(endpoint), 5.0) is not None, [cmdline(p) for p in on_endpoint(endpoint)]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate(timeout=10)
-        kill_all(on_endpoint(endpoint))
+    proc, out = start_campaign(tiny_campaign, "tk", 6, endpoint)
+    wait_pushes(out, 1, proc, timeout=120)
+    router = int((out / "logs" / "router.pid").read_text())
+    t0 = time.monotonic()
+    os.kill(router, signal.SIGKILL)
+    text, _ = proc.communicate(timeout=150)
+    print(f"\ncampaign ended {time.monotonic() - t0:.1f} s after kill -9 of the router (exit {proc.returncode})")
+    got = push_rows(out)
+    assert "Traceback" not in text, text[-3000:]
+    assert proc.returncode == 0, text[-3000:]
+    assert [r[0] for r in got] == list(range(6)), got  # each planned push exactly once
+    invalid = [r for r in got if not r[1]]
+    assert 1 <= len(invalid) <= 2 and all(f"router {endpoint} died (pid {router}, exit -9)" in r[2]
+                                          for r in invalid), got
+    assert re.search(r"router \S+ died \(pid \d+, exit -9\); restarting it", text), text[-3000:]
+    assert wait_for(lambda: not on_endpoint(endpoint), 5.0) is not None, [cmdline(p) for p in on_endpoint(endpoint)]
 
 
-def test_kill9_of_a_service_in_a_campaign_is_named_within_2s_and_the_rest_measured(tmp_path, private_config):
-    endpoint = private_config("unused").endpoints[0]
-    proc, out = start_campaign(tmp_path, "tm", 6, endpoint)
-    try:
-        wait_pushes(out, 1, proc, timeout=120)
-        pid = int((out / "logs" / "tm-w0" / "motion.pid").read_text())
-        os.kill(pid, signal.SIGKILL)
-        text, _ = proc.communicate(timeout=150)
-        assert proc.returncode == 0 and "Traceback" not in text, text[-3000:]
-        got = push_rows(out)
-        assert [r[0] for r in got] == list(range(6)), got
-        invalid = [r for r in got if not r[1]]
-        assert len(invalid) == 1 and f"service motion of tm-w0 died (pid {pid}, exit -9)" in invalid[0][2], got
-        detected = [float(m) for m in re.findall(r"service motion of tm-w0 died \(pid \d+, exit -9\): detected "
-                                                 r"([0-9.]+) s after the last event", text)]
-        print(f"\nkill -9 of motion in a campaign: detected {detected} s after the last event")
-        assert len(detected) == 1 and detected[0] <= DETECT_S, text[-3000:]
-        assert wait_for(lambda: not on_endpoint(endpoint), 5.0) is not None
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate(timeout=10)
-        kill_all(on_endpoint(endpoint))
+def test_kill9_of_a_service_in_a_campaign_is_named_within_2s_and_the_rest_measured(tiny_campaign, endpoint):
+    proc, out = start_campaign(tiny_campaign, "tm", 6, endpoint)
+    wait_pushes(out, 1, proc, timeout=120)
+    pid = int((out / "logs" / "tm-w0" / "motion.pid").read_text())
+    os.kill(pid, signal.SIGKILL)
+    text, _ = proc.communicate(timeout=150)
+    assert proc.returncode == 0 and "Traceback" not in text, text[-3000:]
+    got = push_rows(out)
+    assert [r[0] for r in got] == list(range(6)), got
+    invalid = [r for r in got if not r[1]]
+    assert len(invalid) == 1 and f"service motion of tm-w0 died (pid {pid}, exit -9)" in invalid[0][2], got
+    detected = [float(m) for m in re.findall(r"service motion of tm-w0 died \(pid \d+, exit -9\): detected "
+                                             r"([0-9.]+) s after the last event", text)]
+    print(f"\nkill -9 of motion in a campaign: detected {detected} s after the last event")
+    assert len(detected) == 1 and detected[0] <= DETECT_S, text[-3000:]
+    assert wait_for(lambda: not on_endpoint(endpoint), 5.0) is not None
 
 
 # ------------------------------------------------------------------ the chaos bench, smallest setting (~20 s)

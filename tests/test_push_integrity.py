@@ -10,29 +10,17 @@ from orchestrator.inproc import InProcessBackend
 from orchestrator.protocol import ack_problem, blocks, run_block
 from orchestrator.results import ResultStore
 
-CAMPAIGN = """
-name = "acks"
-modes = ["open_loop"]
-seed = 5
-[walk]
-startup = 2.0
-[push]
-count = 3
-impulse = { values = [0.5] }
-window = 1.0
-settle = 1.5
-jitter = 0.3
-"""
+#: the tiny campaign of conftest, shorter: three 0.5 N s pushes soon after the start
+CAMPAIGN = {"name": "acks", "seed": 5, "walk": {"startup": 2.0},
+            "push": {"count": 3, "impulse": {"values": [0.5]}, "window": 1.0, "settle": 1.5, "jitter": 0.3}}
 
 
-def campaign(tmp_path) -> cf.Campaign:
-    path = tmp_path / "c.toml"
-    path.write_text(CAMPAIGN)
-    return cf.load(path)[0]
+def campaign(tiny_campaign) -> cf.Campaign:
+    return cf.load(tiny_campaign(**CAMPAIGN))[0]
 
 
-def test_ack_problem_names_what_differs(tmp_path):
-    c = campaign(tmp_path)
+def test_ack_problem_names_what_differs(tiny_campaign):
+    c = campaign(tiny_campaign)
     planned = cf.plan(c)[0]
     ack = PushApplied(tick=500, t=5.0, push_id=planned.index, impulse=planned.impulse, direction=[1.0, 0.0],
                       duration=c.push.duration)
@@ -53,8 +41,8 @@ class LosingBackend(InProcessBackend):
             super().push(push_id, at_tick, impulse, direction, duration)
 
 
-def test_a_push_that_never_reached_the_plant_is_stored_invalid_with_the_reason(tmp_path):
-    c = campaign(tmp_path)
+def test_a_push_that_never_reached_the_plant_is_stored_invalid_with_the_reason(tmp_path, tiny_campaign):
+    c = campaign(tiny_campaign)
     store = ResultStore(tmp_path / "out")
     for block in blocks(cf.plan(c), 1):
         run_block(c, block, LosingBackend(c), store)

@@ -11,6 +11,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import msgspec
@@ -20,22 +21,15 @@ from orchestrator import campaign as cf
 from orchestrator import campaign_cli
 from orchestrator.results import DB_NAME, PushResult, ResultStore, ResultStoreError
 
-CAMPAIGN = """
-name = "{name}"
-modes = {modes}
-seed = 1
-repeats = {repeats}
-[push]
-count = {count}
-impulse = {{ values = [0.5, 1.0] }}
-window = 1.5
-settle = 2.0
-jitter = {jitter}
-"""
+@pytest.fixture
+def campaign_text(tiny_campaign):
+    """Factory: the text of a campaign file (conftest.campaign_toml) nothing here runs: seed 1, no [walk],
+    0.5 and 1 N s pushes."""
+    def text(name="st", modes=("open_loop",), repeats=1, count=3, jitter=0.4) -> str:
+        return tiny_campaign.text(name=name, modes=list(modes), seed=1, repeats=repeats, walk=None,
+                                  push={"count": count, "impulse": {"values": [0.5, 1.0]}, "jitter": jitter})
 
-
-def campaign_text(name="st", modes='["open_loop"]', repeats=1, count=3, jitter=0.4) -> str:
-    return CAMPAIGN.format(name=name, modes=modes, repeats=repeats, count=count, jitter=jitter)
+    return text
 
 
 def push(mode="open_loop", i=0, repeat=0, valid=True, fell=False, reason=None, steps=(), n_sizes=2) -> PushResult:
@@ -53,6 +47,18 @@ STEP = {"step_index": 1, "t_after_push": 0.4, "size_x": 0.05, "size_y": 0.0, "du
 def cli(*args: str, cwd: Path | None = None, **kw) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "orchestrator.cli", "campaign", *args], capture_output=True,
                           text=True, timeout=120, cwd=cwd, **kw)
+
+
+def at_once(*calls):
+    """Run the thunks ``calls`` (independent CLI calls, each a process) at the same time; their results in
+    order."""
+    with ThreadPoolExecutor(len(calls)) as pool:
+        return [f.result() for f in [pool.submit(call) for call in calls]]
+
+
+def clis(*calls: tuple[str, ...]) -> list[subprocess.CompletedProcess]:
+    """``cli(*args)`` for each ``args`` in ``calls``, at the same time."""
+    return at_once(*[lambda args=args: cli(*args) for args in calls])
 
 
 def one_line_error(proc: subprocess.CompletedProcess) -> str:
@@ -131,8 +137,8 @@ def test_discard_run_moves_the_rows_and_their_steps_in_one_transaction(tmp_path)
     con.close()
 
 
-def test_resume_discards_exactly_the_learning_runs_stored_incomplete(tmp_path):
-    c, _ = cf.load(write(tmp_path, campaign_text(modes='["open_loop", "learned_only"]', repeats=3)))
+def test_resume_discards_exactly_the_learning_runs_stored_incomplete(tmp_path, campaign_text):
+    c, _ = cf.load(write(tmp_path, campaign_text(modes=("open_loop", "learned_only"), repeats=3)))
     store = ResultStore(tmp_path / "out")
     for i in range(3):
         store.write_push(push("learned_only", i, repeat=0))  # complete: kept
@@ -175,7 +181,7 @@ class FakeRunner:
     def __init__(self, cut: int | None = None, on_store=None):
         self.cut, self.on_store, self.pending = cut, on_store, []
 
-    def __call__(self, c, pending, store, out, workers, in_process=False):
+    def __call__(self, c, pending, store, out, workers, in_process=False, attach=None):
         from orchestrator.campaign_runner import Progress
 
         self.pending.append([(p.mode, p.repeat, p.index) for p in pending])
@@ -186,10 +192,11 @@ class FakeRunner:
         return Progress(total=len(pending))
 
 
-def test_run_and_report_resume_replays_a_cut_short_learning_run_from_zero(tmp_path, monkeypatch, capsys):
+def test_run_and_report_resume_replays_a_cut_short_learning_run_from_zero(tmp_path, monkeypatch, capsys,
+                                                                          campaign_text):
     import orchestrator.campaign_runner as runner
 
-    path, out = write(tmp_path, campaign_text(modes='["learned_only"]', repeats=2, count=3)), tmp_path / "out"
+    path, out = write(tmp_path, campaign_text(modes=("learned_only",), repeats=2, count=3)), tmp_path / "out"
     fake = FakeRunner(cut=4)  # r0 complete, r1 cut after its first push
     monkeypatch.setattr(runner, "run_campaign", fake)
     assert campaign_cli.run_and_report(path, out, in_process=True) == 0
@@ -245,38 +252,42 @@ def checks(db_path: Path) -> tuple[str, str]:
 
 def test_report_on_a_missing_folder_a_file_and_a_folder_without_database(tmp_path):
     missing = tmp_path / "nope"
-    assert one_line_error(cli("report", str(missing))) == f"biped campaign: {missing}: no such folder"
     a_file = write(tmp_path, "x", "plain.txt")
-    assert one_line_error(cli("report", str(a_file))) == f"biped campaign: {a_file}: not a folder"
     empty = tmp_path / "empty"
     empty.mkdir()
-    assert one_line_error(cli("report", str(empty))) == f"biped campaign: {empty / DB_NAME}: no campaign database"
+    procs = clis(("report", str(missing)), ("report", str(a_file)), ("report", str(empty)))
+    assert one_line_error(procs[0]) == f"biped campaign: {missing}: no such folder"
+    assert one_line_error(procs[1]) == f"biped campaign: {a_file}: not a folder"
+    assert one_line_error(procs[2]) == f"biped campaign: {empty / DB_NAME}: no campaign database"
 
 
-@pytest.mark.parametrize("action", ["report", "resume"])
-def test_garbage_header_is_not_a_sqlite_database(tmp_path, action):
-    out = tmp_path / "out"
-    out.mkdir()
-    (out / DB_NAME).write_bytes(os.urandom(8192))
-    proc = cli("report", str(out)) if action == "report" else \
-        cli("run", str(write(tmp_path, campaign_text())), "--out", str(out), "--resume", "--in-process")
-    assert one_line_error(proc) == (f"biped campaign: {out / DB_NAME}: not a SQLite database "
-                                    "(its header is not 'SQLite format 3')")
+def report_and_resume(tmp_path: Path, campaign_text, make_db) -> tuple[list[Path], list[subprocess.CompletedProcess]]:
+    """``biped campaign report`` of one folder and ``run --resume`` of another, each holding the database
+    file ``make_db(path)`` makes (at the same time); the two folders and the two results."""
+    outs = [tmp_path / "report", tmp_path / "resume"]
+    for out in outs:
+        out.mkdir()
+        make_db(out / DB_NAME)
+    path = write(tmp_path, campaign_text())
+    return outs, clis(("report", str(outs[0])), ("run", str(path), "--out", str(outs[1]), "--resume", "--in-process"))
 
 
-@pytest.mark.parametrize("action", ["report", "resume"])
-def test_an_empty_database_file_is_refused_not_taken_for_a_fresh_campaign(tmp_path, action):
-    out = tmp_path / "out"
-    out.mkdir()
-    (out / DB_NAME).touch()
-    proc = cli("report", str(out)) if action == "report" else \
-        cli("run", str(write(tmp_path, campaign_text())), "--out", str(out), "--resume", "--in-process")
-    assert one_line_error(proc) == (f"biped campaign: {out / DB_NAME}: the file is empty (0 bytes), not a campaign "
-                                    "database; remove it to start afresh")
-    assert (out / DB_NAME).stat().st_size == 0  # nothing was written into it
+def test_garbage_header_is_not_a_sqlite_database(tmp_path, campaign_text):
+    outs, procs = report_and_resume(tmp_path, campaign_text, lambda db: db.write_bytes(os.urandom(8192)))
+    for out, proc in zip(outs, procs):  # report, resume
+        assert one_line_error(proc) == (f"biped campaign: {out / DB_NAME}: not a SQLite database "
+                                        "(its header is not 'SQLite format 3')")
 
 
-def test_a_corrupt_trials_page_is_found_by_the_integrity_check(tmp_path):
+def test_an_empty_database_file_is_refused_not_taken_for_a_fresh_campaign(tmp_path, campaign_text):
+    outs, procs = report_and_resume(tmp_path, campaign_text, Path.touch)
+    for out, proc in zip(outs, procs):  # report, resume
+        assert one_line_error(proc) == (f"biped campaign: {out / DB_NAME}: the file is empty (0 bytes), not a "
+                                        "campaign database; remove it to start afresh")
+        assert (out / DB_NAME).stat().st_size == 0  # nothing was written into it
+
+
+def test_a_corrupt_trials_page_is_found_by_the_integrity_check(tmp_path, campaign_text):
     db = big_database(tmp_path / "out")
     pages, page_size = leaf_pages(db, "trials")
     assert len(pages) >= 3
@@ -285,9 +296,9 @@ def test_a_corrupt_trials_page_is_found_by_the_integrity_check(tmp_path):
     data[at:at + 64] = b"\xa5" * 64
     db.write_bytes(bytes(data))
     assert checks(db)[1] != "ok"
-    for proc in (cli("report", str(tmp_path / "out")),
-                 cli("run", str(write(tmp_path, campaign_text())), "--out", str(tmp_path / "out"), "--resume",
-                     "--in-process")):
+    for proc in clis(("report", str(tmp_path / "out")),
+                     ("run", str(write(tmp_path, campaign_text())), "--out", str(tmp_path / "out"), "--resume",
+                      "--in-process")):
         line = one_line_error(proc)
         assert line.startswith(f"biped campaign: {db}: corrupt database (integrity_check: On tree page "
                                f"{pages[len(pages) // 2]} cell "), line
@@ -330,7 +341,7 @@ def test_full_disk_during_write_push_raises_the_sqlite_error_not_the_rollback(tm
     store.close()
 
 
-def test_full_disk_during_a_run_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
+def test_full_disk_during_a_run_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys, campaign_text):
     import orchestrator.campaign_runner as runner
 
     def fill(store):
@@ -345,55 +356,62 @@ def test_full_disk_during_a_run_is_one_line_and_exit_2(tmp_path, monkeypatch, ca
     assert err == [f"biped campaign: {out / DB_NAME}: cannot store push open_loop/r0/0: database or disk is full"]
 
 
-def run_read_only(folder: Path, *args: str) -> tuple[subprocess.CompletedProcess, str]:
-    """``biped campaign ARGS`` with ``folder`` read-only, and the strerror to expect when creating in it. Not
-    root: chmod 555. Root (chmod does not restrict it): a private user + mount namespace where ``folder`` is
-    bind-mounted read-only, so the write really fails (EROFS), and the mount vanishes with the process."""
+def run_read_only(folder: Path, *calls: tuple[str, ...]) -> tuple[list[subprocess.CompletedProcess], str]:
+    """``biped campaign ARGS`` for each ARGS of ``calls`` (at the same time) with ``folder`` read-only, and the
+    strerror to expect when creating in it. Not root: chmod 555. Root (chmod does not restrict it): a private
+    user + mount namespace per call where ``folder`` is bind-mounted read-only, so the write really fails
+    (EROFS), and the mount vanishes with the process."""
     if os.geteuid() != 0:
         folder.chmod(0o555)
         try:
-            return cli(*args), "Permission denied"
+            return clis(*calls), "Permission denied"
         finally:
             folder.chmod(0o755)
     if shutil.which("unshare") is None:
         pytest.skip("root without unshare: no way to make a folder read-only for root")
     script = 'mount --bind "$0" "$0" && mount -o remount,bind,ro "$0" && exec "$@"'
-    proc = subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-c", script, str(folder),
-                           sys.executable, "-m", "orchestrator.cli", "campaign", *args],
-                          capture_output=True, text=True, timeout=120)
-    if "mount" in proc.stderr and "biped campaign" not in proc.stderr:
-        pytest.skip(f"root, and no read-only bind mount possible here: {proc.stderr.strip()}")
-    return proc, "Read-only file system"
+
+    def in_namespace(args: tuple[str, ...]) -> subprocess.CompletedProcess:
+        return subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-c", script, str(folder),
+                               sys.executable, "-m", "orchestrator.cli", "campaign", *args],
+                              capture_output=True, text=True, timeout=120)
+
+    procs = at_once(*[lambda args=args: in_namespace(args) for args in calls])
+    for proc in procs:
+        if "mount" in proc.stderr and "biped campaign" not in proc.stderr:
+            pytest.skip(f"root, and no read-only bind mount possible here: {proc.stderr.strip()}")
+    return procs, "Read-only file system"
 
 
-def test_a_read_only_folder_is_one_line(tmp_path):
+def test_a_read_only_folder_is_one_line(tmp_path, campaign_text):
     path = write(tmp_path, campaign_text())
     ro = tmp_path / "ro"
     ro.mkdir()
-    proc, _ = run_read_only(ro, "run", str(path), "--out", str(ro), "--in-process")
-    assert one_line_error(proc) == (f"biped campaign: {ro}: the folder is not writable "
+    (into, below), strerror = run_read_only(ro, ("run", str(path), "--out", str(ro), "--in-process"),
+                                            ("run", str(path), "--out", str(ro / "sub"), "--in-process"))
+    assert one_line_error(into) == (f"biped campaign: {ro}: the folder is not writable "
                                     "(the database writes its journal there)")
-    proc, strerror = run_read_only(ro, "run", str(path), "--out", str(ro / "sub"), "--in-process")
-    assert one_line_error(proc) == f"biped campaign: {ro / 'sub'}: cannot create the folder: {strerror}"
+    assert one_line_error(below) == f"biped campaign: {ro / 'sub'}: cannot create the folder: {strerror}"
     big_database(ro, n=5)  # a stored campaign in a folder that became read-only
-    proc, _ = run_read_only(ro, "run", str(path), "--out", str(ro), "--resume", "--in-process")
+    (proc,), _ = run_read_only(ro, ("run", str(path), "--out", str(ro), "--resume", "--in-process"))
     assert one_line_error(proc) == (f"biped campaign: {ro}: the folder is not writable "
                                     "(the database writes its journal there)")
     assert sorted(p.name for p in ro.iterdir()) == [DB_NAME]
 
 
-def test_an_out_folder_below_a_file_cannot_be_created(tmp_path):
+def test_an_out_folder_below_a_file_cannot_be_created(tmp_path, campaign_text):
     a_file = write(tmp_path, "x", "plain.txt")
     out = a_file / "out"
-    proc = cli("run", str(write(tmp_path, campaign_text())), "--out", str(out), "--in-process")
-    assert one_line_error(proc) == f"biped campaign: {out}: cannot create the folder: Not a directory"
-    proc = cli("run", str(write(tmp_path, campaign_text())), "--out", str(a_file), "--in-process")
-    assert one_line_error(proc) == f"biped campaign: {a_file}: not a folder"
+    path = write(tmp_path, campaign_text())
+    below, into = clis(("run", str(path), "--out", str(out), "--in-process"),
+                       ("run", str(path), "--out", str(a_file), "--in-process"))
+    assert one_line_error(below) == f"biped campaign: {out}: cannot create the folder: Not a directory"
+    assert one_line_error(into) == f"biped campaign: {a_file}: not a folder"
 
 
 # ------------------------------------------------------------------ 4. bounded, safe campaign files
 @pytest.mark.parametrize("name", ["../../escape", "..", ".hidden", "a..b", "a/b", "a b", "ü"])
-def test_a_campaign_name_cannot_leave_runs(tmp_path, name):
+def test_a_campaign_name_cannot_leave_runs(tmp_path, name, campaign_text):
     path = write(tmp_path, campaign_text(name=name))
     with pytest.raises(cf.CampaignError) as err:
         cf.load(path)
@@ -401,7 +419,7 @@ def test_a_campaign_name_cannot_leave_runs(tmp_path, name):
                               "and no '..' (it names the folder runs/<name>)")
 
 
-def test_an_escaping_name_is_one_line_and_creates_nothing(tmp_path):
+def test_an_escaping_name_is_one_line_and_creates_nothing(tmp_path, campaign_text):
     work = tmp_path / "a" / "b"
     work.mkdir(parents=True)
     path = write(work, campaign_text(name="../../escape"))
@@ -412,36 +430,37 @@ def test_an_escaping_name_is_one_line_and_creates_nothing(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["quick", "fig6_seeds-2.v1"])
-def test_plain_campaign_names_are_valid(tmp_path, name):
+def test_plain_campaign_names_are_valid(tmp_path, name, campaign_text):
     assert cf.load(write(tmp_path, campaign_text(name=name)))[0].name == name
 
 
-def test_the_default_out_folder_and_the_database_stay_inside(tmp_path):
+def test_the_default_out_folder_and_the_database_stay_inside(tmp_path, campaign_text):
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     (tmp_path / "runs").mkdir()
     (tmp_path / "runs" / "st").symlink_to(elsewhere)
     path = write(tmp_path, campaign_text())
-    line = one_line_error(cli("run", str(path), "--in-process", cwd=tmp_path))
-    assert line == f"biped campaign: {path}: name: 'st' leads outside runs/ ({elsewhere})"
     out = tmp_path / "out"
     out.mkdir()
     (out / DB_NAME).symlink_to(elsewhere / DB_NAME)
-    line = one_line_error(cli("run", str(path), "--out", str(out), "--in-process"))
-    assert line == f"biped campaign: {out}: its {DB_NAME} or models/ resolves outside it (a symlink?)"
+    default, given = at_once(lambda: cli("run", str(path), "--in-process", cwd=tmp_path),
+                             lambda: cli("run", str(path), "--out", str(out), "--in-process"))
+    assert one_line_error(default) == f"biped campaign: {path}: name: 'st' leads outside runs/ ({elsewhere})"
+    assert one_line_error(given) == f"biped campaign: {out}: its {DB_NAME} or models/ resolves outside it (a symlink?)"
     assert list(elsewhere.iterdir()) == []
 
 
-def test_the_plan_size_is_bounded_before_planning(tmp_path):
-    path = write(tmp_path, campaign_text(modes='["open_loop", "analytic", "learned", "learned_only"]', repeats=1000,
+def test_the_plan_size_is_bounded_before_planning(tmp_path, campaign_text):
+    path = write(tmp_path, campaign_text(modes=("open_loop", "analytic", "learned", "learned_only"), repeats=1000,
                                          count=100_000))
     started = time.monotonic()
-    line = one_line_error(cli("run", str(path), "--out", str(tmp_path / "out"), "--in-process"))
+    run, validate = clis(("run", str(path), "--out", str(tmp_path / "out"), "--in-process"), ("validate", str(path)))
+    line = one_line_error(run)
     assert line == (f"biped campaign: {path}: push.count: modes x repeats x count = 4 x 1000 x 100000 = 400000000 "
                     f"pushes planned, at most {cf.MAX_PLANNED_PUSHES} allowed")
-    assert one_line_error(cli("validate", str(path))) == line
+    assert one_line_error(validate) == line
     assert time.monotonic() - started < 60 and not (tmp_path / "out").exists()
-    ok = write(tmp_path, campaign_text(modes='["open_loop", "analytic"]', repeats=1, count=100_000), "ok.toml")
+    ok = write(tmp_path, campaign_text(modes=("open_loop", "analytic"), repeats=1, count=100_000), "ok.toml")
     assert len(cf.plan(cf.load(ok)[0])) == 200_000 == cf.MAX_PLANNED_PUSHES
 
 
@@ -455,19 +474,20 @@ def test_the_plan_size_is_bounded_before_planning(tmp_path):
     (("window = 1.5", "window = 1.5\ndirection = [nan, 0.0]"), "push.direction"),
     (("window = 1.5", "window = 1.5\ndirection = [1.0, inf]"), "push.direction"),
 ])
-def test_huge_or_non_finite_numbers_are_refused(tmp_path, edit, key):
+def test_huge_or_non_finite_numbers_are_refused(tmp_path, edit, key, campaign_text):
     path = write(tmp_path, campaign_text().replace(*edit))
     with pytest.raises(cf.CampaignError) as err:
         cf.load(path)
     assert str(err.value).startswith(f"{path}: {key}: ") and "\n" not in str(err.value)
 
 
-def test_jitter_1e308_is_one_line_not_an_overflow_traceback(tmp_path):
-    path = write(tmp_path, campaign_text(jitter="1e308"))
-    line = one_line_error(cli("run", str(path), "--out", str(tmp_path / "out"), "--in-process"))
+def test_jitter_1e308_is_one_line_not_an_overflow_traceback(tmp_path, campaign_text):
+    path = write(tmp_path, campaign_text(jitter=1e308))
+    run, validate = clis(("run", str(path), "--out", str(tmp_path / "out"), "--in-process"), ("validate", str(path)))
+    line = one_line_error(run)
     assert line == f"biped campaign: {path}: push.jitter: Expected `float` <= 60.0"
     assert not (tmp_path / "out").exists()
-    assert one_line_error(cli("validate", str(path))) == line
+    assert one_line_error(validate) == line
 
 
 def test_the_impulse_bound_is_the_push_message_limit():
@@ -477,7 +497,7 @@ def test_the_impulse_bound_is_the_push_message_limit():
     assert impulse.type.type.le == cf.MAX_IMPULSE == 100.0
 
 
-def test_impulses_above_the_plants_maximum_are_refused_before_anything_runs(tmp_path):
+def test_impulses_above_the_plants_maximum_are_refused_before_anything_runs(tmp_path, campaign_text):
     """The plant refuses a push above SimConfig.max_push_impulse (push_limit): a campaign planning one could only
     store invalid pushes, so it is an error of the file, unless the file raises the plant's maximum."""
     path = write(tmp_path, campaign_text().replace("values = [0.5, 1.0]", "values = [0.5, 25.0]"))

@@ -109,12 +109,22 @@ def test_docker_router_config_holds_the_generated_acl():
 
 
 # --- a secure router in this process ---------------------------------------------------
-@pytest.fixture
-def secure_bus(tmp_path):
-    """(config with credentials, open(role) -> session) around a secure router session."""
+@pytest.fixture(scope="module")
+def secure_router(tmp_path_factory):
+    """The config with credentials of a secure router session, shared by the bus tests (each closes its own
+    client sessions)."""
     config = RuntimeConfig(endpoints=(f"tcp/127.0.0.1:{free_port()}",), robot=ROBOT,
-                           credentials=security.write_credentials(tmp_path / "credentials.txt"))
+                           credentials=security.write_credentials(tmp_path_factory.mktemp("bus") / "credentials.txt"))
     router = zenoh.open(config.zenoh_config("router"))
+    yield config
+    router.close()
+
+
+@pytest.fixture
+def secure_bus(secure_router):
+    """(config with credentials, open(role) -> session) on the secure router; the sessions are closed after
+    the test."""
+    config = secure_router
     sessions: list[zenoh.Session] = []
 
     def open_as(role: str) -> zenoh.Session:
@@ -124,7 +134,6 @@ def secure_bus(tmp_path):
     yield config, open_as
     for s in sessions:
         s.close()
-    router.close()
 
 
 class Inbox:

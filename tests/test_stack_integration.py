@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
@@ -26,8 +27,14 @@ def test_strong_push_produces_a_fall_event(tmp_path, private_config):
 
 
 def test_lockstep_is_deterministic(tmp_path, private_config):
-    runs = [run_trial("open_loop", duration=6.0, seed=s, pushes=[PushSpec(1.0, 5.5)], config=private_config(f"d{i}"),
-                      run_dir=tmp_path / str(i)) for i, s in enumerate((5, 5, 6))]
+    """The three trials run at the same time, each stack on a router of its own: the two of seed 5 see
+    different timings."""
+    def trial(i: int, seed: int) -> dict:
+        return run_trial("open_loop", duration=6.0, seed=seed, pushes=[PushSpec(1.0, 5.5)],
+                         config=private_config(f"d{i}"), run_dir=tmp_path / str(i))
+
+    with ThreadPoolExecutor(3) as pool:
+        runs = [f.result() for f in [pool.submit(trial, i, seed) for i, seed in enumerate((5, 5, 6))]]
     assert runs[0]["trajectory_hash"] == runs[1]["trajectory_hash"]
     assert runs[0]["trajectory_hash"] != runs[2]["trajectory_hash"]
 
