@@ -47,6 +47,7 @@ STALL_S = 15.0  # wall seconds without ground truth = the stack is stuck
 CHECK_S = 0.1  # s: the processes and liveliness are checked this often while events flow, and after this silence
 ROUTER_RESTARTS = 3  # router deaths a campaign recovers from; the next one fails it
 START_FAILURES = 3  # consecutive failed stack starts of one worker that fail the campaign
+ROUTER_GRACE_S = 0.2  # s to let a dead router's exit show before blaming a service whose token vanished
 ATTACH_WAIT_S = 60.0  # s an attached stack may take to have every service of the mode alive
 
 
@@ -338,6 +339,9 @@ class ServiceBackend(BusBackend):
         dead = self.router.failure() if self.router is not None else None
         if dead is None and self.stack is not None:
             dead = self.stack.failure(self.live.lost)
+            if dead is not None and self.router is not None:  # a dying router takes every token with it at once
+                time.sleep(ROUTER_GRACE_S)
+                dead = self.router.failure() or dead
         elif dead is None and self.live.lost:
             dead = f"service {self.live.lost} of {self.robot} died"
         return dead
