@@ -39,6 +39,7 @@ from orchestrator.params import service_env
 from orchestrator.protocol import Block, StackFailure, blocks, run_block
 from orchestrator.results import PushResult, ResultStore, ResultStoreError
 from orchestrator.stack import LocalStack, endpoint_reachable, proc_state, start_router, stop_process
+from services.runtime import health
 from services.runtime.config import RuntimeConfig
 
 log = logging.getLogger("biped.campaign")
@@ -374,10 +375,11 @@ class AttachedBackend(BusBackend):
         if missing:
             raise self._start_failed(RuntimeError(f"{', '.join(missing)} not alive after {ATTACH_WAIT_S:.0f} s"))
         self._started()
-        episode = self.link.plant_episode(timeout=2.0)
-        if episode is None:
+        # the plant's current episode from its health: a fallen simulated robot may publish no ground truth
+        plant = health.ask(self.session, self.robot, "plant", timeout=2.0)
+        if plant is None:
             raise self._start_failed(RuntimeError("its plant does not answer its health"))
-        self.episode = episode
+        self.episode = int(plant.info.get("episode") or 0)
         self.ready = True
 
     def _failure(self) -> str | None:

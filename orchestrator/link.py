@@ -15,7 +15,6 @@ import zenoh
 from interfaces import (DecodeError, FallEvent, GroundTruth, JointTargets, Push, PushApplied, Reset, StepEvent, WalkCommand,
                         decode, encode, keys)
 from orchestrator.protocol import RecentPhases
-from services.runtime import health
 
 Event = Union[GroundTruth, FallEvent, StepEvent, PushApplied]
 
@@ -75,12 +74,6 @@ class RobotLink:
             return self.events.get(timeout=timeout)
         except queue.Empty:
             return None
-
-    def plant_episode(self, timeout: float) -> int | None:
-        """The plant's current episode from its health (a fallen simulated robot may publish no ground truth),
-        or None if the plant does not answer within ``timeout`` s."""
-        plant = health.ask(self.session, self.robot, "plant", timeout=timeout)
-        return None if plant is None else int(plant.info.get("episode") or 0)
 
     def wait_episode_start(self, min_episode: int, timeout: float = 20.0) -> GroundTruth:
         """Skip events until the first GroundTruth of an episode >= ``min_episode``."""

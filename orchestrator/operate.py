@@ -27,6 +27,7 @@ import zenoh
 from interfaces import MODES, GroundTruth, PushApplied, WalkCommand
 from interfaces.robot import CONTROL_DT
 from orchestrator.link import RobotLink
+from services.runtime import health
 from services.runtime.config import RuntimeConfig
 from services.runtime.security import CredentialsError, one_line
 
@@ -107,11 +108,16 @@ class Operator:
         raise OperateError(f"{self.config.robot} did not apply the push within {self.timeout:g} s (refused? "
                            "`biped status` lists the plant's rejections)")
 
-    def reset(self, seed: int) -> dict:
-        before = self.link.plant_episode(self.timeout)
-        if before is None:
+    def episode(self) -> int:
+        """The plant's current episode, from its health (a fallen simulated robot may publish no ground truth)."""
+        plant = health.ask(self.session, self.config.robot, "plant", timeout=self.timeout)
+        if plant is None:
             raise OperateError(f"the plant of {self.config.robot} does not answer its health within "
                                f"{self.timeout:g} s: is it running?")
+        return int(plant.info.get("episode") or 0)
+
+    def reset(self, seed: int) -> dict:
+        before = self.episode()
         self.link.reset(seed)
         deadline = time.monotonic() + self.timeout
         while time.monotonic() < deadline:
