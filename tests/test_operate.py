@@ -44,7 +44,10 @@ def test_an_operator_walks_pushes_and_resets_a_running_robot(tmp_path, private_c
                                                "learning": True}
             start, deadline = len(truth), time.monotonic() + 30
             while not (len(truth) > start + 10 and truth[-1].com[0] - truth[start].com[0] > 0.1):
-                assert time.monotonic() < deadline, "the robot did not walk forward"
+                if time.monotonic() > deadline:
+                    plant = json.loads(biped(env, "status", "--json").stdout)["health"]["plant"]
+                    pytest.fail(f"the robot did not walk 0.1 m forward in 30 s: plant {plant['info']['state']}, "
+                                f"{len(truth) - start} ground truths, {plant['deadline_misses']} deadline misses")
                 time.sleep(0.1)
 
             push = biped(env, "push", "1.0", "--json")

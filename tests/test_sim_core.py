@@ -134,3 +134,20 @@ def test_imu_quaternion_matches_orientation():
     s.skel.setPositions(q)
     x, y, z, w = Rotation.from_rotvec([0.3, -0.2, 1.0]).as_quat()
     assert np.allclose(s.sense().imu_quat, np.sign(w) * np.array([w, x, y, z]), atol=1e-9)
+
+
+def test_a_fallen_robot_lies_still_until_reset():
+    from interfaces import Push
+    from plant.sim.service import SimPlant
+    plant = SimPlant(SimConfig(), 0)
+    plant.request_push(Push(tick=20, t=0.2, push_id=1, impulse=6.0, direction=[1.0, 0.0], duration=0.1))
+    fall = next(e for _ in range(400) if (e := plant.advance(standing_pose())) is not None)
+    lying = plant.ground_truth()
+    for _ in range(300):
+        assert plant.advance(standing_pose()) is None  # a fall is reported once per episode
+    still = plant.ground_truth()
+    assert fall.reason in ("tilt", "height") and still.tick == lying.tick + 300
+    assert still.com == lying.com and still.com_vel == [0.0, 0.0, 0.0]
+    plant.request_reset(1)
+    plant.advance(standing_pose())
+    assert plant.episode == 1 and plant.ground_truth().com[2] > 0.4

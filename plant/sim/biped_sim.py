@@ -257,6 +257,7 @@ class BipedSim:
         self._push_force = np.zeros(3)
         self._push_steps = 0
         self._fault: str | None = None
+        self._lying = False
         self._v_prev = self.trunk.getLinearVelocity().copy()
         self._acc = np.zeros(3)
         self._stand_height = float(self.trunk.getWorldTransform().translation()[2])
@@ -283,7 +284,7 @@ class BipedSim:
         target = self._queue.popleft()
         self.tick += 1
         self.time += c.control_dt
-        if self._fault is not None:
+        if self._fault is not None or self._lying:
             return
         skel, world, forces = self.skel, self.world, self._forces
         kp, kd, lim, half_gap = c.kp, c.kd, c.torque_limit, 0.5 * c.backlash
@@ -309,6 +310,14 @@ class BipedSim:
         self._v_prev = v.copy()
         if not np.isfinite(skel.getPositions()).all():
             self._fault = f"non-finite positions at t={self.time:.3f}s"
+
+    def lie_still(self) -> None:
+        """Stop the physics until the next ``reset``: a fallen robot lies where it fell, at rest (its
+        velocities zeroed), instead of flailing on under its joint targets until the solver diverges."""
+        self.skel.setVelocities(np.zeros(self.skel.getNumDofs()))
+        self._acc = np.zeros(3)
+        self._v_prev = np.zeros(3)
+        self._lying = True
 
     # ------------------------------------------------------------------ outputs
     def sense(self) -> SensorReading:

@@ -94,6 +94,7 @@ class SimPlant:
             fall = self.sim.fall()
             if fall is not None:
                 self.fell = True
+                self.sim.lie_still()
                 tilt = float(np.hypot(*self.sim.ground_truth().trunk_rpy[:2]))
                 event = FallEvent(tick=self.tick, t=self.t, reason=fall.reason, detail=fall.detail,
                                   tilt=tilt, episode=self.episode)
