@@ -63,6 +63,11 @@ def fall(robot: str) -> str:
     return _key(robot, "plant", "fall")
 
 
+def safety(robot: str) -> str:
+    """SafetyEvent of a robot gateway: a watchdog or a guard told the robot to hold."""
+    return _key(robot, "plant", "safety")
+
+
 def truth(robot: str) -> str:
     """Ground truth of the simulator: evaluation only, never a controller input."""
     return _key(robot, "plant", "truth")

@@ -50,3 +50,41 @@ class JointTargets(Message, kw_only=True):
     positions: Joints
     phase: bounded(0.0, 6.2832, "rad") = 0.0
     support: Annotated[str, msgspec.Meta(pattern="^(left|right|double)$")] = "double"
+
+
+class Hold(Message, kw_only=True):
+    """Gateway -> robot (UDP only). Stop walking: hold the joints stiffly at their measured angles and ignore
+    JointTargets until the next RobotReset. Re-sent with every SensorFrame while the gateway holds.
+
+    tick, t     the robot's last SensorFrame tick and time
+    reason      why: 'command_timeout' | 'link_lost' | 'fallen' | 'robot_restarted' | 'unsafe_targets'
+    """
+
+    reason: Annotated[str, msgspec.Meta(pattern="^(command_timeout|link_lost|fallen|robot_restarted|unsafe_targets)$")]
+
+
+class RobotReset(Message, kw_only=True):
+    """Gateway -> robot (UDP only). A bus Reset as the robot executes it: go to the standing pose, drop any
+    Hold and start ``episode`` (its SensorFrames carry it from then on). Re-sent until a SensorFrame of
+    ``episode`` arrives; the robot applies a given episode once and ignores the repeats.
+
+    seed        seed of the plant's noise (a simulator's; firmware ignores it)
+    episode     the new episode: one more than the robot's current one
+    """
+
+    seed: Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)] = 0
+    episode: Count
+
+
+class SafetyEvent(Message, kw_only=True):
+    """Gateway -> bus (``biped/<robot>/plant/safety``). A safety mechanism acted: the robot was told to Hold
+    (``kind`` as Hold.reason), or a Reset was not answered ('reset_unanswered').
+
+    detail      human-readable detail, e.g. how long the link was silent
+    episode     the robot's episode at the event
+    """
+
+    kind: Annotated[str, msgspec.Meta(
+        pattern="^(command_timeout|link_lost|fallen|robot_restarted|unsafe_targets|reset_unanswered)$")]
+    detail: Annotated[str, msgspec.Meta(max_length=500)] = ""
+    episode: Count = 0

@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "status": ("orchestrator.commands.status", "list the alive services of a robot with their health"),
     "health": ("orchestrator.commands.health", "exit 0 if a service answers its health and is not stalled"),
     "service": ("orchestrator.commands.service", "run one service in the foreground"),
+    "robot-emulator": ("orchestrator.commands.robot_emulator", "the simulated robot behind the gateway's UDP protocol"),
     "walk": ("orchestrator.commands.walk", "set a running robot's controller mode and step size"),
     "push": ("orchestrator.commands.push", "push a running robot and wait for the plant to apply it"),
     "reset": ("orchestrator.commands.reset", "reset a running robot to a new episode"),

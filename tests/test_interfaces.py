@@ -40,6 +40,9 @@ EXAMPLES: list[I.Message] = [
     I.GroundTruth(tick=7, t=0.07, com=[0.0, 0.0, 0.45], com_vel=[0.0, 0.0, 0.0], trunk_pos=[0.0, 0.0, 0.5],
                   trunk_rpy=[0.0, 0.0, 0.0], left_foot=[0.0, 0.055, 0.0], right_foot=[0.0, -0.055, 0.0],
                   contacts=[True, False]),
+    I.Hold(tick=7, t=0.07, reason="command_timeout"),
+    I.RobotReset(tick=7, t=0.07, seed=3, episode=2),
+    I.SafetyEvent(tick=7, t=0.07, kind="link_lost", detail="no SensorFrame for 0.05 s", episode=1),
     I.ServiceHealth(tick=7, t=0.07, service="motion", robot="r0", pid=123, uptime=1.5, mode="lockstep",
                     msgs_in={"biped/r0/plant/sensors": 5}, decode_errors={"k": 1}, handler_p99_ms=0.4),
 ]

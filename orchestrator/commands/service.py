@@ -16,6 +16,7 @@ import sys
 import zenoh
 
 from orchestrator.stack import PLANTS, SERVICES
+from plant.gateway.core import GatewaySettingsError
 from services.runtime.config import RuntimeConfig
 from services.learning.store import ModelStoreError
 from services.runtime.params import ParamsError
@@ -34,7 +35,7 @@ def main(args: argparse.Namespace) -> int:
     module = PLANTS[os.environ.get("BIPED_PLANT", "sim")] if args.name == "plant" else SERVICES[args.name]
     try:
         importlib.import_module(module).serve(config)
-    except (ParamsError, ModelStoreError, CredentialsError) as exc:
+    except (ParamsError, ModelStoreError, CredentialsError, GatewaySettingsError) as exc:
         print(f"biped service {args.name}: {exc}", file=sys.stderr)
         return 2
     except zenoh.ZError as exc:

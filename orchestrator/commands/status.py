@@ -64,6 +64,12 @@ def main(args: argparse.Namespace) -> int:
         print(f"plant: {plant.info.get('plant', '?')}, {plant.info.get('state', '?')}, episode "
               f"{plant.info.get('episode', '?')}, {rate:.0f} ticks/s ({rate * CONTROL_DT:.2f}x real time), "
               f"{plant.deadline_misses} deadline misses")
+        if plant.info.get("plant") == "gateway":
+            i = plant.info
+            print(f"gateway: robot {i.get('robot') or 'not seen yet'}, link {i.get('link', '?')}, last datagram "
+                  f"{i.get('since_datagram_s') or '-'} s ago, watchdog trips: {i.get('watchdog_trips', '?')}; "
+                  f"clamped {i.get('clamped', '?')}, rate-limited {i.get('rate_limited', '?')}, "
+                  f"frames lost {i.get('frames_lost', '?')}, pushes forwarded {i.get('pushes_forwarded', '?')}")
     for name, h in health.items():
         if h is None:
             continue

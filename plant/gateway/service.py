@@ -1,114 +1,124 @@
-"""The `plant` service for a real robot: a UDP <-> Zenoh gateway.
+"""The `plant` service for a real robot: the UDP <-> Zenoh gateway (``BIPED_PLANT=gateway``).
 
-The robot's firmware speaks MessagePack over UDP with the same message maps as
-the bus (interfaces/: a C MessagePack library writes them):
+The robot speaks the protocol of docs/robot-protocol.md (plant/gateway/protocol.py): its SensorFrames
+are published on ``biped/<robot>/plant/sensors``, the controllers' JointTargets, the Resets and the
+Pushes go to the robot; plant/gateway/core.py guards the link (watchdogs, Hold, clamping, the pinned
+address) and publishes a SafetyEvent on ``biped/<robot>/plant/safety`` whenever it holds the robot,
+a FallEvent on an IMU tilt past 45 degrees. The robot's clock drives the ticks: the gateway is a
+realtime plant and nothing waits.
 
-=================  ==============  =================================================
-direction          message         notes
-=================  ==============  =================================================
-robot -> gateway   SensorFrame     one datagram per control tick; republished on
-                                   biped/<robot>/plant/sensors
-gateway -> robot   JointTargets    every valid JointTargets from the bus (none out of range,
-                                   NaN or past a URDF limit), to the address the last
-                                   valid SensorFrame came from (or BIPED_GATEWAY_ROBOT)
-gateway -> robot   Reset           forwarded: the firmware goes to its standing pose
-=================  ==============  =================================================
+Health (``biped status``): info holds the link's state (``GatewayCore.describe``: robot address,
+link, time since the last datagram, watchdog trips, clamps); malformed datagrams are decode errors
+and foreign, out-of-order or misdirected ones rejections, both per source (``udp <host:port>``).
 
-The gateway is a realtime plant: the robot's clock drives the ticks, nothing
-waits. It also publishes FallEvent (reason "tilt") once per episode when the
-IMU tilt exceeds 45 degrees. A Push cannot be applied by software on a real
-robot: it is counted and ignored. Malformed datagrams are counted per source as
-decode errors in ``health`` (key ``udp``) and dropped.
-
-Parameters (environment): BIPED_GATEWAY_LISTEN (host:port to bind, default
-0.0.0.0:7600), BIPED_GATEWAY_ROBOT (host:port of the robot; default: learnt from
-the datagrams it sends).
+Parameters (environment): BIPED_GATEWAY_LISTEN (host:port to bind, default 127.0.0.1:7600; a robot on
+another machine needs e.g. 0.0.0.0:7600), BIPED_GATEWAY_ROBOT (host:port of the robot; default: the
+first valid sender, pinned), BIPED_GATEWAY_COMMAND_TIMEOUT_S (0.03), BIPED_GATEWAY_LINK_TIMEOUT_S
+(0.05), BIPED_GATEWAY_MAX_JOINT_STEP (0.3 rad per tick).
 """
 
 from __future__ import annotations
 
+import collections
+import dataclasses
 import logging
-import math
-import os
 import socket
 import threading
+import time
 
-from interfaces import DecodeError, FallEvent, JointTargets, Push, Reset, SensorFrame, decode, encode, keys
-from plant.shell import targets_problem
+from interfaces import (FallEvent, GroundTruth, JointTargets, Message, Push, PushApplied, Reset, SafetyEvent,
+                        SensorFrame, keys)
+from plant.gateway.core import GatewayConfig, GatewayCore, GatewaySettingsError
+from plant.gateway.protocol import MAX_DATAGRAM
 from services.runtime import RuntimeConfig, Service
 
 log = logging.getLogger("biped.gateway")
-FALL_TILT = math.radians(45.0)
-UDP_KEY = "udp"
+POLL_S = 0.002  # s between watchdog checks
+DECODE_REASONS = frozenset({"no_header", "version", "type", "body", "too_long"})  # bytes that are no datagram
 
 
-def tilt_of(quat: list[float]) -> float:
-    """Angle between the trunk's z axis and the vertical, rad, from a (w, x, y, z) quaternion."""
-    w, x, y, z = quat
-    zz = 1.0 - 2.0 * (x * x + y * y)  # R[2, 2] of a unit quaternion
-    return math.acos(max(-1.0, min(1.0, zz / max(w * w + x * x + y * y + z * z, 1e-12))))
+class _BusAndSocket:
+    """The gateway core's Outbox: the robot's socket and the robot's plant keys."""
 
+    def __init__(self, svc: Service, sock: socket.socket, core: GatewayCore | None = None) -> None:
+        robot = svc.robot
+        self.svc, self.sock, self.core = svc, sock, core
+        self.publishers = {SensorFrame: svc.publisher(keys.sensors(robot)), FallEvent: svc.publisher(keys.fall(robot)),
+                           SafetyEvent: svc.publisher(keys.safety(robot)),
+                           PushApplied: svc.publisher(keys.push_applied(robot)),
+                           GroundTruth: svc.publisher(keys.truth(robot))}
 
-def _address(text: str) -> tuple[str, int]:
-    host, port = text.rsplit(":", 1)
-    return host, int(port)
+    def to_robot(self, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, self.core.robot)
+        except OSError as exc:  # e.g. the robot's host unreachable: the watchdogs see the silence
+            self.svc.rejected_out["udp"] += 1
+            log.debug("send to %s failed: %s", self.core.robot, exc)
+            return
+        self.svc.count_out("udp")
+
+    def to_bus(self, msg: Message) -> None:
+        if isinstance(msg, SafetyEvent):
+            log.warning("safety: %s (%s), the robot holds until a Reset", msg.kind, msg.detail)
+        elif isinstance(msg, FallEvent):
+            log.info("fall: %s", msg.detail)
+        self.publishers[type(msg)].put(msg)
 
 
 def serve(config: RuntimeConfig) -> None:
-    svc = Service("plant", config=RuntimeConfig(config.endpoints, config.robot, "realtime", config.lease_ms))
-    robot = svc.robot
+    settings = GatewayConfig.from_env()
+    svc = Service("plant", config=dataclasses.replace(config, timing="realtime"))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(_address(os.environ.get("BIPED_GATEWAY_LISTEN", "0.0.0.0:7600")))
+    try:
+        sock.bind(settings.listen)
+    except OSError as exc:
+        sock.close()
+        svc.close()
+        raise GatewaySettingsError(f"cannot listen on udp {settings.listen[0]}:{settings.listen[1]} "
+                                   f"(BIPED_GATEWAY_LISTEN): {exc.strerror}") from None
     sock.settimeout(0.2)
-    fixed = os.environ.get("BIPED_GATEWAY_ROBOT", "").strip() or None
-    peer = {"addr": _address(fixed) if fixed else None, "fallen_episode": -1, "pushes_ignored": 0}
-    pub_sensors, pub_fall = svc.publisher(keys.sensors(robot)), svc.publisher(keys.fall(robot))
-    svc.info.update(plant="gateway", state="no robot yet", episode="", timing="realtime")
+    outbox = _BusAndSocket(svc, sock)
+    core = outbox.core = GatewayCore(settings, outbox)
+    log.info("gateway on udp %s:%d, robot %s", *settings.listen,
+             "%s:%d" % settings.robot if settings.robot else "pinned at its first valid datagram")
 
-    def from_robot(data: bytes, addr: tuple[str, int]) -> None:
-        svc.msgs_in[UDP_KEY] += 1
-        try:
-            frame = decode(data, SensorFrame)
-        except DecodeError as exc:
-            svc.decode_errors[UDP_KEY] += 1
-            log.debug("dropped datagram from %s: %s", addr, exc)
-            return
-        if not fixed:
-            peer["addr"] = addr
-        svc.mark_tick(frame.tick, frame.t)
-        if svc.info["episode"] != str(frame.episode):
-            svc.info.update(state="upright", episode=str(frame.episode))
-        pub_sensors.put(frame)
-        tilt = tilt_of(frame.imu_quat)
-        if tilt > FALL_TILT and peer["fallen_episode"] != frame.episode:
-            peer["fallen_episode"] = frame.episode
-            svc.info["state"] = "fallen"
-            pub_fall.put(FallEvent(tick=frame.tick, t=frame.t, reason="tilt", tilt=tilt, episode=frame.episode,
-                                   detail=f"IMU tilt {math.degrees(tilt):.1f} deg"))
+    def from_robot(data: bytes, source: tuple[str, int]) -> None:
+        svc.msgs_in["udp"] += 1
+        tick = core.frame.tick if core.frame else None
+        core.datagram(data, source, time.monotonic())
+        if core.frame is not None and core.frame.tick != tick:
+            svc.mark_tick(core.frame.tick, core.frame.t)
 
-    def to_robot(msg: JointTargets | Reset) -> None:
-        if peer["addr"] is not None:
-            sock.sendto(encode(msg), peer["addr"])
-            svc.count_out(UDP_KEY)
+    def refresh() -> None:
+        core.poll(time.monotonic())
+        svc.info.update(core.describe(time.monotonic()))
+        malformed: collections.Counter[str] = collections.Counter()
+        for (source, reason), n in core.problems.items():
+            if reason in DECODE_REASONS:
+                malformed[f"udp {source}"] += n
+            else:
+                svc.rejected[f"udp {source}"][reason] = n
+        svc.decode_errors.update({key: n for key, n in malformed.items()})
 
-    def on_push(push: Push) -> None:
-        peer["pushes_ignored"] += 1
-        log.warning("push %d ignored: a real robot is pushed by hand or a push device", push.push_id)
+    def tick_ahead(msg: JointTargets) -> str | None:
+        return "tick_ahead" if core.frame is None or msg.tick > core.frame.tick else None
 
     def receive() -> None:
         while not stopped.is_set():
             try:
-                data, addr = sock.recvfrom(65536)
+                data, source = sock.recvfrom(MAX_DATAGRAM + 1)
             except socket.timeout:
                 continue
             except OSError:
                 return
-            svc.post(lambda data=data, addr=addr: from_robot(data, addr))
+            svc.post(lambda data=data, source=source: from_robot(data, source))
 
     stopped = threading.Event()
-    svc.on(keys.joint_targets(robot), JointTargets, to_robot, check=targets_problem)
-    svc.on(keys.reset(robot), Reset, to_robot)
-    svc.on(keys.push(robot), Push, on_push)
+    svc.on(keys.joint_targets(svc.robot), JointTargets, lambda m: core.targets(m, time.monotonic()), check=tick_ahead)
+    svc.on(keys.reset(svc.robot), Reset, lambda m: core.reset(m, time.monotonic()))
+    svc.on(keys.push(svc.robot), Push, core.push)
+    svc.every(POLL_S, refresh)
+    svc.info.update(core.describe(time.monotonic()))
     receiver = threading.Thread(target=receive, daemon=True)
     receiver.start()
     try:

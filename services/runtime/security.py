@@ -63,14 +63,15 @@ def _role(name: str, puts: tuple, subscribes: tuple, **kw) -> Role:
 
 
 ROLES: dict[str, Role] = {r.name: r for r in (
-    _role("plant", (keys.sensors, keys.truth, keys.fall, keys.push_applied),
+    _role("plant", (keys.sensors, keys.truth, keys.fall, keys.push_applied, keys.safety),
           (keys.joint_targets, keys.push, keys.reset)),
     _role("estimation", (keys.state, keys.step), (keys.sensors, keys.command)),
     _role("analytic", (keys.footstep,), (keys.command, keys.state)),
     _role("learning", (keys.offsets,), (keys.command, keys.step, keys.fall, keys.state)),
     _role("motion", (keys.joint_targets,), (keys.sensors, keys.footstep, keys.offsets, keys.state, keys.command)),
     _role("orchestrator", (keys.command, keys.push, keys.reset),
-          (keys.truth, keys.fall, keys.step, keys.joint_targets, keys.push_applied), service=False, admin=True),
+          (keys.truth, keys.fall, keys.step, keys.joint_targets, keys.push_applied, keys.safety), service=False,
+          admin=True),
 )}
 #: the role of the orchestrator, `biped status` and any other operator's client session
 OPERATOR = "orchestrator"
