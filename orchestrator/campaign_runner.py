@@ -32,7 +32,7 @@ from pathlib import Path
 
 import zenoh
 
-from interfaces import FallEvent, GroundTruth, PushApplied, mode_services
+from interfaces import FallEvent, GroundTruth, PushApplied, SafetyEvent, mode_services
 from orchestrator.campaign import Campaign, PlannedPush
 from orchestrator.link import Liveliness, RobotLink
 from orchestrator.params import service_env
@@ -44,6 +44,8 @@ from services.runtime.config import RuntimeConfig
 
 log = logging.getLogger("biped.campaign")
 STALL_S = 15.0  # wall seconds without ground truth = the stack is stuck
+#: a robot gateway's Holds that are not the consequence of a fall: the trial did not run as planned (invalid)
+HOLDS_THAT_ARE_NO_FALL = frozenset({"command_timeout", "link_lost", "robot_restarted", "unsafe_targets"})
 CHECK_S = 0.1  # s: the processes and liveliness are checked this often while events flow, and after this silence
 ROUTER_RESTARTS = 3  # router deaths a campaign recovers from; the next one fails it
 START_FAILURES = 3  # consecutive failed stack starts of one worker that fail the campaign
@@ -259,6 +261,8 @@ class BusBackend:
     def next_event(self) -> GroundTruth | FallEvent | PushApplied:
         while True:
             ev = self._event()
+            if isinstance(ev, SafetyEvent) and ev.episode == self.episode and ev.kind in HOLDS_THAT_ARE_NO_FALL:
+                raise StackFailure(f"the robot gateway held the robot: {ev.kind} ({ev.detail})")
             if isinstance(ev, (GroundTruth, FallEvent, PushApplied)) and ev.episode == self.episode:
                 return ev
 

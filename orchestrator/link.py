@@ -1,8 +1,8 @@
 """The orchestrator's connection to one robot's stack: commands out, events in.
 
 Commands: WalkCommand, Reset, Push (scheduled at a plant tick, so lockstep
-trials stay deterministic). Events (FallEvent, StepEvent, GroundTruth, PushApplied) arrive on
-Zenoh threads and are queued in order for the caller.
+trials stay deterministic). Events (FallEvent, StepEvent, GroundTruth, PushApplied, and a robot
+gateway's SafetyEvent) arrive on Zenoh threads and are queued in order for the caller.
 """
 
 from __future__ import annotations
@@ -12,11 +12,11 @@ from typing import Union
 
 import zenoh
 
-from interfaces import (DecodeError, FallEvent, GroundTruth, JointTargets, Push, PushApplied, Reset, StepEvent, WalkCommand,
-                        decode, encode, keys)
+from interfaces import (DecodeError, FallEvent, GroundTruth, JointTargets, Push, PushApplied, Reset, SafetyEvent,
+                        StepEvent, WalkCommand, decode, encode, keys)
 from orchestrator.protocol import RecentPhases
 
-Event = Union[GroundTruth, FallEvent, StepEvent, PushApplied]
+Event = Union[GroundTruth, FallEvent, StepEvent, PushApplied, SafetyEvent]
 
 
 class RobotLink:
@@ -29,6 +29,7 @@ class RobotLink:
                       (("command", keys.command), ("reset", keys.reset), ("push", keys.push))}
         self._subs = [self._subscribe(keys.truth(robot), GroundTruth), self._subscribe(keys.fall(robot), FallEvent),
                       self._subscribe(keys.step(robot), StepEvent), self._subscribe(keys.push_applied(robot), PushApplied),
+                      self._subscribe(keys.safety(robot), SafetyEvent),
                       session.declare_subscriber(keys.joint_targets(robot), self._on_targets)]
         self._phases = RecentPhases()
 

@@ -64,7 +64,7 @@ class Link:
             now = k * 0.01
             self.send(frame(k, episode), now)
             self.core.poll(now + 0.001)
-            self.core.targets(targets(k), now + 0.003)
+            self.core.targets(targets(k))
             self.core.poll(now + 0.005)
         return now
 
@@ -94,19 +94,20 @@ def test_frames_reach_the_bus_and_targets_the_robot():
     assert not link.out.events()
 
 
-def test_command_watchdog_holds_within_its_timeout_and_only_a_reset_ends_it():
+def test_command_watchdog_holds_at_the_fourth_unanswered_frame_and_only_a_reset_ends_it():
     link = Link()
     last = link.walk(range(20))
-    link.send(frame(20), last + 0.01)  # frames go on, the controllers are silent from now
-    link.core.poll(last + 0.003 + 0.029)
+    for k in (20, 21, 22):  # frames go on, the controllers are silent from now
+        link.send(frame(k), last + 0.01 * (k - 19))
+        link.core.poll(last + 0.01 * (k - 19) + 0.009)
     assert not link.out.sent(Hold)
-    link.core.poll(last + 0.003 + 0.031)  # 31 ms after the last targets
+    link.send(frame(23), last + 0.04)  # 37 ms after the last targets (3 ms after frame 19)
     assert link.out.sent(Hold)[0].reason == "command_timeout"
     assert [e.kind for e in link.out.events()] == ["command_timeout"]
     sent = len(link.out.sent(JointTargets))
-    link.walk(range(21, 40))  # the controllers come back: nothing reaches the robot, the Hold is repeated
+    link.walk(range(24, 40))  # the controllers come back: nothing reaches the robot, the Hold is repeated
     assert len(link.out.sent(JointTargets)) == sent
-    assert len(link.out.sent(Hold)) == 1 + 19 and link.core.dropped["holding"] == 19
+    assert len(link.out.sent(Hold)) == 1 + 16 and link.core.dropped["holding"] == 16
     link.core.reset(Reset(tick=0, t=0.0, seed=7), 0.4)
     assert link.out.sent(RobotReset)[-1] == RobotReset(tick=39, t=0.39, seed=7, episode=1)
     link.walk(range(40, 45), episode=0)  # the robot has not executed it yet
@@ -124,6 +125,10 @@ def test_link_watchdog_holds_within_its_timeout_and_frames_coming_back_do_not_en
     link.core.poll(last + 0.051)
     assert link.out.sent(Hold)[0].reason == "link_lost" and link.core.link == "lost"
     assert [e.kind for e in link.out.events()] == ["link_lost"]  # not a command timeout: no frame came
+    backlog = Link()
+    last = backlog.walk(range(5))
+    backlog.core.poll(last + 0.2, heard=last + 0.19)  # frames reached the socket, not handled yet: no silence
+    assert backlog.core.link == "up" and not backlog.out.sent(Hold)
     link.walk(range(220, 230))  # 2 s later the robot is back, mid-step
     assert link.core.link == "up" and link.core.describe(2.3)["state"] == "holding: link_lost"
     assert max(m.tick for m in link.out.sent(JointTargets)) == 19
@@ -150,19 +155,19 @@ def test_targets_are_clamped_rate_limited_and_never_non_finite():
     link.send(frame(0), 0.0)
     far = np.array(STAND)
     far[3] = lim["upper"][3] + 1.0  # a knee past its limit
-    link.core.targets(targets(0, far), 0.003)
+    link.core.targets(targets(0, far))
     sent = np.array(link.out.sent(JointTargets)[-1].positions)
     assert sent[3] == pytest.approx(STAND[3] + 0.1) and np.delete(sent, 3).tolist() == np.delete(STAND, 3).tolist()
     for k in range(1, 40):
         link.send(frame(k), k * 0.01)
-        link.core.targets(targets(k, far), k * 0.01 + 0.003)
+        link.core.targets(targets(k, far))
     sent = np.array([m.positions for m in link.out.sent(JointTargets)])
     assert np.all(sent >= lim["lower"]) and np.all(sent <= lim["upper"]) and sent[-1][3] == lim["upper"][3]
     assert np.abs(np.diff(sent, axis=0)).max() <= 0.1 + 1e-12
     assert link.core.clamped == 40 and link.core.rate_limited > 0
     nan = targets(40, [math.nan] * 12)  # constructed, never decoded: the bus codec would refuse it
     link.send(frame(40), 0.4)
-    link.core.targets(nan, 0.403)
+    link.core.targets(nan)
     assert link.out.sent(Hold)[-1].reason == "unsafe_targets"
     assert all(np.isfinite(m.positions).all() for m in link.out.sent(JointTargets))
 
@@ -173,7 +178,7 @@ def test_the_first_sender_is_pinned_and_others_are_counted_and_dropped():
     link.send(frame(3), 0.03, source=("127.0.0.1", 6666))
     link.core.datagram(b"garbage", ("10.0.0.9", 1), 0.03)
     link.core.datagram(b"garbage", ROBOT, 0.03)
-    link.core.targets(targets(2), 0.035)
+    link.core.targets(targets(2))
     assert link.out.events(SensorFrame)[-1].tick == 2 and link.core.robot == ROBOT
     assert link.core.problems == {("127.0.0.1:6666", "foreign_source"): 1, ("10.0.0.9:1", "foreign_source"): 1,
                                   ("127.0.0.1:5001", "no_header"): 1}
@@ -215,10 +220,11 @@ def test_pushes_go_to_the_robot():
 def test_settings_from_the_environment():
     assert GatewayConfig.from_env({}).listen == ("127.0.0.1", 7600)
     env = {"BIPED_GATEWAY_LISTEN": "0.0.0.0:9000", "BIPED_GATEWAY_ROBOT": "10.0.0.2:7601",
-           "BIPED_GATEWAY_COMMAND_TIMEOUT_S": "0.05"}
+           "BIPED_GATEWAY_COMMAND_TIMEOUT_TICKS": "5"}
     c = GatewayConfig.from_env(env)
-    assert c.listen == ("0.0.0.0", 9000) and c.robot == ("10.0.0.2", 7601) and c.command_timeout == 0.05
-    for var, value in (("LISTEN", "7600"), ("ROBOT", "host:x"), ("LINK_TIMEOUT_S", "-1"), ("MAX_JOINT_STEP", "nan")):
+    assert c.listen == ("0.0.0.0", 9000) and c.robot == ("10.0.0.2", 7601) and c.command_timeout_ticks == 5
+    for var, value in (("LISTEN", "7600"), ("ROBOT", "host:x"), ("LINK_TIMEOUT_S", "-1"), ("MAX_JOINT_STEP", "nan"),
+                       ("COMMAND_TIMEOUT_TICKS", "0.5"), ("COMMAND_TIMEOUT_TICKS", "0")):
         with pytest.raises(GatewaySettingsError, match=f"BIPED_GATEWAY_{var}"):
             GatewayConfig.from_env({f"BIPED_GATEWAY_{var}": value})
 

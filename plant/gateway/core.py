@@ -4,10 +4,11 @@ send to the robot and to publish comes out (through an ``Outbox``). docs/robot-p
 Safety, as robot drivers do it (a joint command timeout that falls back to holding position, a firmware
 watchdog that switches to stiff position mode, a servo timeout):
 
-* **command watchdog**: SensorFrames keep coming but no JointTargets for ``command_timeout`` s (the
-  controllers died) -> Hold;
-* **link watchdog**: no SensorFrame for ``link_timeout`` s -> link ``lost`` and Hold; frames coming back
-  do not end the Hold;
+* **command watchdog**: ``command_timeout_ticks`` SensorFrames in a row without JointTargets (the
+  controllers died) -> Hold. Counted in frames, in arrival order, so a gateway that was itself
+  descheduled for a while does not mistake its backlog for silence;
+* **link watchdog**: no SensorFrame for ``link_timeout`` s of wall time -> link ``lost`` and Hold;
+  frames coming back do not end the Hold;
 * a robot whose tick goes backwards restarted -> Hold; a fall (IMU tilt past ``fall_tilt``) -> Hold;
 * every Hold is a SafetyEvent on the bus and is re-sent with every SensorFrame; while holding no
   JointTargets reach the robot. Only a Reset (a RobotReset the robot answers with a SensorFrame of the
@@ -70,7 +71,7 @@ class GatewayConfig:
 
     listen: Address = ("127.0.0.1", 7600)  # LISTEN: loopback unless configured otherwise
     robot: Address | None = None  # ROBOT: the robot's address; None pins the first valid sender
-    command_timeout: float = 3 * CONTROL_DT  # COMMAND_TIMEOUT_S: frames but no JointTargets this long -> Hold
+    command_timeout_ticks: int = 3  # COMMAND_TIMEOUT_TICKS: this many frames in a row without JointTargets -> Hold
     link_timeout: float = 5 * CONTROL_DT  # LINK_TIMEOUT_S: no SensorFrame this long -> link lost, Hold
     max_joint_step: float = 0.3  # MAX_JOINT_STEP: rad per tick a target may move (30 rad/s)
     fall_tilt: float = math.radians(45.0)  # rad of IMU tilt that is a fall
@@ -79,11 +80,11 @@ class GatewayConfig:
 
     @classmethod
     def from_env(cls, env=os.environ) -> GatewayConfig:
-        """The configuration from BIPED_GATEWAY_LISTEN, _ROBOT, _COMMAND_TIMEOUT_S, _LINK_TIMEOUT_S and
+        """The configuration from BIPED_GATEWAY_LISTEN, _ROBOT, _COMMAND_TIMEOUT_TICKS, _LINK_TIMEOUT_S and
         _MAX_JOINT_STEP; GatewaySettingsError naming the variable if one is not usable."""
         fields: dict = {}
         for name, var, parse in (("listen", "LISTEN", address), ("robot", "ROBOT", address),
-                                 ("command_timeout", "COMMAND_TIMEOUT_S", float),
+                                 ("command_timeout_ticks", "COMMAND_TIMEOUT_TICKS", int),
                                  ("link_timeout", "LINK_TIMEOUT_S", float), ("max_joint_step", "MAX_JOINT_STEP", float)):
             text = env.get(f"BIPED_GATEWAY_{var}", "").strip()
             if not text:
@@ -91,9 +92,9 @@ class GatewayConfig:
             try:
                 fields[name] = value = parse(text)
             except ValueError:
-                expected = "host:port" if parse is address else "a number"
+                expected = {address: "host:port", int: "a whole number", float: "a number"}[parse]
                 raise GatewaySettingsError(f"BIPED_GATEWAY_{var}={text!r}: expected {expected}") from None
-            if parse is float and not (math.isfinite(value) and value > 0):
+            if parse is not address and not (math.isfinite(value) and value > 0):
                 raise GatewaySettingsError(f"BIPED_GATEWAY_{var}={text!r}: expected a positive number")
         return cls(**fields)
 
@@ -108,7 +109,7 @@ class GatewayCore:
         self.link = "waiting"  # waiting (no frame yet) | up | lost
         self.frame: SensorFrame | None = None  # the robot's last SensorFrame
         self.frame_wall: float | None = None
-        self.targets_wall: float | None = None  # when JointTargets last went to the robot (None: not walking)
+        self.unanswered: int | None = None  # frames since JointTargets last went to the robot (None: not walking)
         self.last_sent: np.ndarray | None = None  # the last positions sent (the rate limit's base)
         self.holding: list[str] = []  # the reasons of the current Hold, in order
         self.pending_reset: RobotReset | None = None
@@ -153,11 +154,16 @@ class GatewayCore:
             self.out.to_bus(msg)
 
     def _frame(self, frame: SensorFrame, now: float) -> None:
+        was_holding = bool(self.holding)
         restarted = self.frame is not None and frame.tick <= self.frame.tick
         self.frame, self.frame_wall, self.link = frame, now, "up"
         if self.pending_reset is not None and frame.episode == self.pending_reset.episode:
-            self.pending_reset, self.holding, self.targets_wall, self.last_sent = None, [], None, None
+            self.pending_reset, self.holding, self.unanswered, self.last_sent = None, [], None, None
         self.out.to_bus(frame)
+        if self.unanswered is not None and not self.holding:
+            self.unanswered += 1
+            if self.unanswered > self.config.command_timeout_ticks:  # this frame is the 4th since the last targets
+                self._hold("command_timeout", f"{self.unanswered - 1} SensorFrames without JointTargets")
         if restarted:
             self._hold("robot_restarted", "the robot's tick went back to %d" % frame.tick)
         tilt = tilt_of(frame.imu_quat)
@@ -166,11 +172,11 @@ class GatewayCore:
             self.out.to_bus(FallEvent(tick=frame.tick, t=frame.t, reason="tilt", tilt=min(tilt, 10.0),
                                       episode=frame.episode, detail=f"IMU tilt {math.degrees(tilt):.1f} deg"))
             self._hold("fallen", f"IMU tilt {math.degrees(tilt):.1f} deg")
-        if self.holding:
+        if was_holding and self.holding:  # a new Hold was sent just now
             self._send(Hold(tick=frame.tick, t=frame.t, reason=self.holding[0]))
 
     # ------------------------------------------------------------------ from the bus
-    def targets(self, msg: JointTargets, now: float) -> None:
+    def targets(self, msg: JointTargets) -> None:
         """JointTargets from the controllers: to the robot, clamped, unless the gateway holds."""
         if self.frame is None or self.link != "up":
             self.dropped["no_link"] += 1
@@ -194,7 +200,7 @@ class GatewayCore:
         if not np.isfinite(limited).all():  # unreachable by the clips above; never let one through
             self._hold("unsafe_targets", "non-finite joint targets after clamping")
             return
-        self.last_sent, self.targets_wall = limited, now
+        self.last_sent, self.unanswered = limited, 0
         self._send(JointTargets(tick=msg.tick, t=msg.t, positions=limited.tolist(), phase=msg.phase,
                                 support=msg.support))
 
@@ -215,15 +221,14 @@ class GatewayCore:
         self._send(msg)
 
     # ------------------------------------------------------------------ the clock
-    def poll(self, now: float) -> None:
-        """The watchdogs and the Reset repeats; call every few ms."""
+    def poll(self, now: float, heard: float | None = None) -> None:
+        """The link watchdog and the Reset repeats; call every few ms. ``heard``: when the robot's latest datagram
+        reached the socket, if that is known before the datagram is handled (a backlog is not silence)."""
         c = self.config
-        if self.link == "up" and now - self.frame_wall > c.link_timeout:
+        last = max(self.frame_wall or 0.0, heard or 0.0)
+        if self.link == "up" and now - last > c.link_timeout:
             self.link = "lost"
-            self._hold("link_lost", f"no SensorFrame for {now - self.frame_wall:.3f} s")
-        if (self.targets_wall is not None and not self.holding and self.frame_wall > self.targets_wall
-                and now - self.targets_wall > c.command_timeout):
-            self._hold("command_timeout", f"no JointTargets for {now - self.targets_wall:.3f} s")
+            self._hold("link_lost", f"no SensorFrame for {now - last:.3f} s")
         if self.pending_reset is not None:
             if now - self._reset_first > c.reset_give_up:
                 self._safety("reset_unanswered", f"no SensorFrame of episode {self.pending_reset.episode} "
@@ -259,7 +264,7 @@ class GatewayCore:
         if reason in self.holding:
             return
         self.holding.append(reason)
-        self.targets_wall = None
+        self.unanswered = None
         tick, t = (self.frame.tick, self.frame.t) if self.frame else (0, 0.0)
         self._send(Hold(tick=tick, t=t, reason=reason))
         self._safety(reason, detail)

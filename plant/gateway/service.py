@@ -13,7 +13,7 @@ and foreign, out-of-order or misdirected ones rejections, both per source (``udp
 
 Parameters (environment): BIPED_GATEWAY_LISTEN (host:port to bind, default 127.0.0.1:7600; a robot on
 another machine needs e.g. 0.0.0.0:7600), BIPED_GATEWAY_ROBOT (host:port of the robot; default: the
-first valid sender, pinned), BIPED_GATEWAY_COMMAND_TIMEOUT_S (0.03), BIPED_GATEWAY_LINK_TIMEOUT_S
+first valid sender, pinned), BIPED_GATEWAY_COMMAND_TIMEOUT_TICKS (3), BIPED_GATEWAY_LINK_TIMEOUT_S
 (0.05), BIPED_GATEWAY_MAX_JOINT_STEP (0.3 rad per tick).
 """
 
@@ -82,15 +82,15 @@ def serve(config: RuntimeConfig) -> None:
     log.info("gateway on udp %s:%d, robot %s", *settings.listen,
              "%s:%d" % settings.robot if settings.robot else "pinned at its first valid datagram")
 
-    def from_robot(data: bytes, source: tuple[str, int]) -> None:
+    def from_robot(data: bytes, source: tuple[str, int], arrived: float) -> None:
         svc.msgs_in["udp"] += 1
         tick = core.frame.tick if core.frame else None
-        core.datagram(data, source, time.monotonic())
+        core.datagram(data, source, arrived)
         if core.frame is not None and core.frame.tick != tick:
             svc.mark_tick(core.frame.tick, core.frame.t)
 
     def refresh() -> None:
-        core.poll(time.monotonic())
+        core.poll(time.monotonic(), heard["robot"])
         svc.info.update(core.describe(time.monotonic()))
         malformed: collections.Counter[str] = collections.Counter()
         for (source, reason), n in core.problems.items():
@@ -111,10 +111,14 @@ def serve(config: RuntimeConfig) -> None:
                 continue
             except OSError:
                 return
-            svc.post(lambda data=data, source=source: from_robot(data, source))
+            arrived = time.monotonic()
+            if source == core.robot:
+                heard["robot"] = arrived
+            svc.post(lambda data=data, source=source, arrived=arrived: from_robot(data, source, arrived))
 
     stopped = threading.Event()
-    svc.on(keys.joint_targets(svc.robot), JointTargets, lambda m: core.targets(m, time.monotonic()), check=tick_ahead)
+    heard = {"robot": 0.0}  # when the robot's latest datagram reached the socket (the receiving thread's clock)
+    svc.on(keys.joint_targets(svc.robot), JointTargets, core.targets, check=tick_ahead)
     svc.on(keys.reset(svc.robot), Reset, lambda m: core.reset(m, time.monotonic()))
     svc.on(keys.push(svc.robot), Push, core.push)
     svc.every(POLL_S, refresh)
