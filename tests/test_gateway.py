@@ -4,7 +4,7 @@
 plain ``msgpack`` for the bodies, no project code. The reaction times asked of the watchdogs (Hold
 within 60 ms of a silent link, 40 ms of a dead controller) are measured by `biped bench gateway` with
 the default timeouts, and tests/test_gateway_core.py checks them on a simulated clock; here the
-gateway runs with 10-tick and 0.2 s timeouts, so that a loaded test machine does not trip them, and
+gateway runs with 20-frame and 0.3 s timeouts, so that a loaded test machine does not trip them, and
 the tests check what happens."""
 
 from __future__ import annotations
@@ -111,7 +111,7 @@ def gateway(bus):
     config, env, spawn = bus
     port = free_udp_port()
     env.update(BIPED_PLANT="gateway", BIPED_GATEWAY_LISTEN=f"127.0.0.1:{port}", BIPED_TIMING="realtime",
-               BIPED_GATEWAY_COMMAND_TIMEOUT_TICKS="10", BIPED_GATEWAY_LINK_TIMEOUT_S="0.2")
+               BIPED_GATEWAY_COMMAND_TIMEOUT_TICKS="20", BIPED_GATEWAY_LINK_TIMEOUT_S="0.3")
     spawn("-m", "orchestrator.cli", "service", "plant")
     admin = BusClient(config)
     events: list[SafetyEvent] = []

@@ -116,13 +116,13 @@ def free_udp_port() -> int:
 @pytest.mark.integration
 def test_one_campaign_runs_on_the_simulator_and_through_gateway_and_emulator(tmp_path, private_config, tiny_campaign):
     """The two-plant campaign in short form: 2 pushes per mode on each plant, in real time. The gateway runs
-    with 10-frame and 0.2 s watchdogs here (a loaded test machine); docs/results/two_plants.md has the full
+    with 20-frame and 0.3 s watchdogs here (a loaded test machine); docs/results/two_plants.md has the full
     campaign with the defaults."""
     config = private_config("sim2")
     path = tiny_campaign("two.toml", name="two", modes=["open_loop", "analytic"], workers=1, push={"count": 2})
     udp = free_udp_port()
     gateway_env = {"BIPED_PLANT": "gateway", "BIPED_GATEWAY_LISTEN": f"127.0.0.1:{udp}",
-                   "BIPED_GATEWAY_COMMAND_TIMEOUT_TICKS": "10", "BIPED_GATEWAY_LINK_TIMEOUT_S": "0.2"}
+                   "BIPED_GATEWAY_COMMAND_TIMEOUT_TICKS": "20", "BIPED_GATEWAY_LINK_TIMEOUT_S": "0.3"}
     env = {**os.environ, "BIPED_ZENOH_CONNECT": config.endpoints[0]}
     backends = {}
     for robot, extra in (("sim2", {}), ("gw2", gateway_env)):
@@ -134,6 +134,7 @@ def test_one_campaign_runs_on_the_simulator_and_through_gateway_and_emulator(tmp
                                              f"127.0.0.1:{udp}", "--listen", "127.0.0.1:0"], env=env,
                                             stdout=subprocess.DEVNULL, stderr=open(tmp_path / "emulator.log", "wb"))
             try:
+                assert emulator is None or emulator.poll() is None, (tmp_path / "emulator.log").read_text()
                 out = tmp_path / f"out-{robot}"
                 run = subprocess.run([sys.executable, "-m", "orchestrator.cli", "campaign", "run", str(path),
                                       "--attach", robot, "--out", str(out)], env=env, capture_output=True, text=True,
@@ -144,7 +145,7 @@ def test_one_campaign_runs_on_the_simulator_and_through_gateway_and_emulator(tmp
                     emulator.terminate()
                     emulator.wait(timeout=10)
             db = sqlite3.connect(out / DB_NAME)
-            rows = db.execute("SELECT mode, push_index, valid, reason FROM pushes ORDER BY mode, push_index").fetchall()
+            rows = db.execute("SELECT mode, push_index, valid, invalid_reason FROM pushes ORDER BY mode, push_index").fetchall()
             backends[robot] = db.execute("SELECT backend FROM campaign").fetchone()[0]
             db.close()
             assert [r[:3] for r in rows] == [("analytic", 0, 1), ("analytic", 1, 1), ("open_loop", 0, 1),

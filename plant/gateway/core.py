@@ -58,9 +58,9 @@ def tilt_of(quat: list[float]) -> float:
 
 
 def address(text: str) -> Address:
-    """``host:port`` as an address; ValueError naming the text if it is none."""
+    """``host:port`` as an address (port 0: any free port, for binding); ValueError naming the text if it is none."""
     host, sep, port = text.strip().rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) < 65536:
         raise ValueError(f"{text!r} is not host:port")
     return host, int(port)
 
@@ -195,8 +195,9 @@ class GatewayCore:
         self.clamped += bool(np.any(clamped != q))
         base = self.last_sent if self.last_sent is not None else np.asarray(self.frame.joint_pos, dtype=float)
         step = self.config.max_joint_step
-        limited = base + np.clip(clamped - base, -step, step)
-        self.rate_limited += bool(np.any(limited != clamped))
+        too_fast = np.abs(clamped - base) > step
+        limited = np.where(too_fast, base + np.sign(clamped - base) * step, clamped)
+        self.rate_limited += bool(too_fast.any())
         if not np.isfinite(limited).all():  # unreachable by the clips above; never let one through
             self._hold("unsafe_targets", "non-finite joint targets after clamping")
             return

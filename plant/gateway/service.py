@@ -98,7 +98,8 @@ def serve(config: RuntimeConfig) -> None:
                 malformed[f"udp {source}"] += n
             else:
                 svc.rejected[f"udp {source}"][reason] = n
-        svc.decode_errors.update({key: n for key, n in malformed.items()})
+        for key, n in malformed.items():  # set, not added: the core's counters are totals
+            svc.decode_errors[key] = n
 
     def tick_ahead(msg: JointTargets) -> str | None:
         return "tick_ahead" if core.frame is None or msg.tick > core.frame.tick else None
