@@ -159,7 +159,8 @@ def run(args: argparse.Namespace) -> dict:
             "command_watchdog_ms": {"trials": command, "max_from_last_targets": worst_command, "target": 40.0,
                                     "timeout_frames": 3},
             "gateway": None if plant is None else {k: plant.info.get(k) for k in ("watchdog_trips", "clamped",
-                                                                                  "rate_limited", "frames_lost")},
+                                                                                  "rate_limited", "datagrams_lost")},
+            "gateway_counts_over": "the whole bench, its own silences included (waiting for a restarted motion)",
             "load_avg_before": [round(x, 2) for x in load],
         }
     finally:

@@ -34,6 +34,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     rep.add_argument("dir", type=Path)
     rep.add_argument("--json", action="store_true",
                      help="also print the summary (per mode J50, falls, walking falls, per-step profile ...) as JSON")
+    cmp = sub.add_parser("compare", help="one campaign run on two stacks: fall rates per mode side by side")
+    cmp.add_argument("first", type=Path, help="a campaign folder (e.g. on the simulated plant)")
+    cmp.add_argument("second", type=Path, help="a folder of the same campaign file (e.g. through the robot gateway)")
+    cmp.add_argument("--json", action="store_true", help="print the comparison as JSON")
     val = sub.add_parser("validate", help="check a campaign file, start nothing")
     val.add_argument("file", type=Path)
 
@@ -221,5 +225,18 @@ def main(args: argparse.Namespace) -> int:
             print(f"biped campaign: {args.dir}: cannot write the report: {exc.strerror or exc}", file=sys.stderr)
             return 2
         print(json.dumps(summary) if args.json else f"figure: {summary['figure']}\nreport: {summary['report']}")
+        return 0
+    if args.action == "compare":
+        from orchestrator.report.compare import CompareError, compare_campaigns, format_comparison
+
+        try:
+            comparison = compare_campaigns(args.first, args.second)
+        except FileNotFoundError as exc:
+            print(f"biped campaign compare: no campaign database {exc.args[0]}", file=sys.stderr)
+            return 2
+        except CompareError as exc:
+            print(f"biped campaign compare: {exc}", file=sys.stderr)
+            return 2
+        print(json.dumps(comparison) if args.json else format_comparison(comparison))
         return 0
     return run_and_report(args.file, args.out, args.workers, args.resume, args.modes, args.in_process, args.attach)

@@ -207,7 +207,7 @@ def test_out_of_order_datagrams_are_dropped_and_gaps_counted():
     link.core.datagram(pack(frame(1), 9), ROBOT, 0.01)
     link.core.datagram(pack(frame(2), 13), ROBOT, 0.02)
     assert [m.tick for m in link.out.events(SensorFrame)] == [0, 2]
-    assert link.core.problems[("127.0.0.1:5001", "out_of_order")] == 1 and link.core.frames_lost == 2
+    assert link.core.problems[("127.0.0.1:5001", "out_of_order")] == 1 and link.core.datagrams_lost == 2
 
 
 def test_pushes_go_to_the_robot():

@@ -187,3 +187,36 @@ def test_learning_curve_counts_falls_before_first_survival():
     assert c["later_fall_rate"] == pytest.approx(1 / 5)  # after first survival: [F, T], [F, F], [F]
     never = learning_curve({0: [True, True], 1: [False]})
     assert never["falls_before_first_survival"] == [None, 0] and never["median_falls_before_first_survival"] is None
+
+
+def _store(out: Path, fell_of, file_hash: str = "cd" * 32, backend: str = "attached a") -> Path:
+    store = ResultStore(out)
+    store.write_campaign("two", "campaigns/two.toml", file_hash, "v0-test", {}, {}, backend)
+    for i in range(40):
+        store.write_push(_push("analytic", i, 1.5 if i % 2 else 3.5, fell_of(i)))
+    store.close()
+    return out
+
+
+def test_compare_two_runs_of_one_campaign(tmp_path):
+    from orchestrator.report.compare import CompareError, compare_campaigns, format_comparison
+
+    first = _store(tmp_path / "a", lambda i: i % 4 == 0)  # 10 of 40 fall, all at 3.5 N·s
+    second = _store(tmp_path / "b", lambda i: i % 4 == 0 or i in (1, 3, 5, 7, 9, 11), backend="attached b")
+    c = compare_campaigns(first, second)
+    m = c["modes"]["analytic"]
+    assert (m["first"]["falls"], m["second"]["falls"], m["first"]["pushes"]) == (10, 16, 40)
+    assert m["first"]["ci95"] == pytest.approx(list(wilson_interval(10, 40)))
+    assert m["intervals_overlap"] is True
+    assert (m["paired"]["only_first_fell"], m["paired"]["only_second_fell"]) == (0, 6)
+    assert m["paired"]["mcnemar_p"] == pytest.approx(2 / 2 ** 6)
+    assert m["per_impulse"]["1.5"]["second"]["falls"] == 6 and m["per_impulse"]["3.5"]["first"]["falls"] == 10
+    assert m["per_impulse"]["1.5"]["first"]["falls"] == 0
+    text = format_comparison(c)
+    assert "| analytic | all | 10/40 = 25% [" in text and "attached b" in text
+    never = _store(tmp_path / "c", lambda i: False)
+    always = _store(tmp_path / "d", lambda i: True)
+    assert compare_campaigns(never, always)["modes"]["analytic"]["intervals_overlap"] is False
+    other = _store(tmp_path / "e", lambda i: False, file_hash="ef" * 32)
+    with pytest.raises(CompareError, match="different campaigns"):
+        compare_campaigns(first, other)

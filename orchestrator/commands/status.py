@@ -69,7 +69,7 @@ def main(args: argparse.Namespace) -> int:
             print(f"gateway: robot {i.get('robot') or 'not seen yet'}, link {i.get('link', '?')}, last datagram "
                   f"{i.get('since_datagram_s') or '-'} s ago, watchdog trips: {i.get('watchdog_trips', '?')}; "
                   f"clamped {i.get('clamped', '?')}, rate-limited {i.get('rate_limited', '?')}, "
-                  f"frames lost {i.get('frames_lost', '?')}, pushes forwarded {i.get('pushes_forwarded', '?')}")
+                  f"datagrams lost {i.get('datagrams_lost', '?')}, pushes forwarded {i.get('pushes_forwarded', '?')}")
     for name, h in health.items():
         if h is None:
             continue

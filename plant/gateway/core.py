@@ -121,7 +121,7 @@ class GatewayCore:
         self.trips: collections.Counter[str] = collections.Counter()  # SafetyEvents by kind
         self.dropped: collections.Counter[str] = collections.Counter()  # messages not passed on, by reason
         self.problems: collections.Counter[tuple[str, str]] = collections.Counter()  # (source, reason) dropped
-        self.frames_lost = 0  # sequence numbers skipped by the robot's datagrams
+        self.datagrams_lost = 0  # sequence numbers the robot skipped (its datagrams lost on the way)
         self.clamped = 0  # JointTargets with a joint clamped to its URDF limit
         self.rate_limited = 0  # JointTargets with a joint slowed to max_joint_step
         self.pushes_forwarded = 0
@@ -146,7 +146,7 @@ class GatewayCore:
             if not newer(seq, self._seq_in):
                 self._problem(source, "out_of_order")
                 return
-            self.frames_lost += (seq - self._seq_in - 1) % 2**32
+            self.datagrams_lost += (seq - self._seq_in - 1) % 2**32
         self._seq_in = seq
         if kind is Datagram.SENSOR_FRAME:
             self._frame(msg, now)
@@ -172,7 +172,7 @@ class GatewayCore:
             self.out.to_bus(FallEvent(tick=frame.tick, t=frame.t, reason="tilt", tilt=min(tilt, 10.0),
                                       episode=frame.episode, detail=f"IMU tilt {math.degrees(tilt):.1f} deg"))
             self._hold("fallen", f"IMU tilt {math.degrees(tilt):.1f} deg")
-        if was_holding and self.holding:  # a new Hold was sent just now
+        if was_holding and self.holding:  # held since an earlier frame: repeat (a lost Hold is repaired in a tick)
             self._send(Hold(tick=frame.tick, t=frame.t, reason=self.holding[0]))
 
     # ------------------------------------------------------------------ from the bus
@@ -198,9 +198,6 @@ class GatewayCore:
         too_fast = np.abs(clamped - base) > step
         limited = np.where(too_fast, base + np.sign(clamped - base) * step, clamped)
         self.rate_limited += bool(too_fast.any())
-        if not np.isfinite(limited).all():  # unreachable by the clips above; never let one through
-            self._hold("unsafe_targets", "non-finite joint targets after clamping")
-            return
         self.last_sent, self.unanswered = limited, 0
         self._send(JointTargets(tick=msg.tick, t=msg.t, positions=limited.tolist(), phase=msg.phase,
                                 support=msg.support))
@@ -257,7 +254,7 @@ class GatewayCore:
             "since_datagram_s": "" if self.frame_wall is None else f"{now - self.frame_wall:.3f}",
             "watchdog_trips": ", ".join(f"{k} {n}" for k, n in sorted(self.trips.items())) or "none",
             "clamped": str(self.clamped), "rate_limited": str(self.rate_limited),
-            "frames_lost": str(self.frames_lost), "pushes_forwarded": str(self.pushes_forwarded),
+            "datagrams_lost": str(self.datagrams_lost), "pushes_forwarded": str(self.pushes_forwarded),
         }
 
     # ------------------------------------------------------------------ internals
