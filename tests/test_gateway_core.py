@@ -112,8 +112,11 @@ def test_command_watchdog_holds_at_the_fourth_unanswered_frame_and_only_a_reset_
     assert link.out.sent(RobotReset)[-1] == RobotReset(tick=39, t=0.39, seed=7, episode=1)
     link.walk(range(40, 45), episode=0)  # the robot has not executed it yet
     assert len(link.out.sent(JointTargets)) == sent
-    link.walk(range(45, 50), episode=1)
-    assert len(link.out.sent(JointTargets)) == sent + 5
+    link.send(frame(45, episode=1), 0.45)
+    link.core.targets(targets(44))  # answers a frame of the last episode: never applied to the new one
+    assert len(link.out.sent(JointTargets)) == sent and link.core.dropped["stale"] == 1
+    link.walk(range(46, 50), episode=1)
+    assert len(link.out.sent(JointTargets)) == sent + 4
     assert link.core.describe(0.5)["state"] == "upright" and link.core.trips == {"command_timeout": 1}
 
 

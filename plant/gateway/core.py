@@ -109,6 +109,7 @@ class GatewayCore:
         self.link = "waiting"  # waiting (no frame yet) | up | lost
         self.frame: SensorFrame | None = None  # the robot's last SensorFrame
         self.frame_wall: float | None = None
+        self.episode_tick = 0  # tick of the first SensorFrame of the robot's current episode
         self.unanswered: int | None = None  # frames since JointTargets last went to the robot (None: not walking)
         self.last_sent: np.ndarray | None = None  # the last positions sent (the rate limit's base)
         self.holding: list[str] = []  # the reasons of the current Hold, in order
@@ -156,6 +157,8 @@ class GatewayCore:
     def _frame(self, frame: SensorFrame, now: float) -> None:
         was_holding = bool(self.holding)
         restarted = self.frame is not None and frame.tick <= self.frame.tick
+        if self.frame is None or frame.episode != self.frame.episode:
+            self.episode_tick = frame.tick
         self.frame, self.frame_wall, self.link = frame, now, "up"
         if self.pending_reset is not None and frame.episode == self.pending_reset.episode:
             self.pending_reset, self.holding, self.unanswered, self.last_sent = None, [], None, None
@@ -184,7 +187,7 @@ class GatewayCore:
         if self.holding or self.pending_reset is not None:
             self.dropped["holding"] += 1
             return
-        if msg.tick < self.frame.tick - STALE_TICKS:
+        if msg.tick < self.frame.tick - STALE_TICKS or msg.tick < self.episode_tick:  # late, or for the last episode
             self.dropped["stale"] += 1
             return
         q = np.asarray(msg.positions, dtype=float)
