@@ -29,7 +29,7 @@ import numpy as np
 
 from interfaces import Hold, JointTargets, Push, RobotReset
 from plant.gateway.core import Address
-from plant.gateway.protocol import MAX_DATAGRAM, ProtocolError, newer, pack, unpack
+from plant.gateway.protocol import MAX_DATAGRAM, ProtocolError, SequenceCheck, pack, unpack
 from plant.sim.config import SimConfig
 from plant.sim.service import SimPlant
 
@@ -54,7 +54,7 @@ class Firmware:
         self.hold: np.ndarray | None = None  # the held joint angles while holding
         self.reset_to: RobotReset | None = None  # a RobotReset to apply at the end of this tick
         self.frame = plant.sensor_frame()
-        self._seq_in: int | None = None
+        self.sequence = SequenceCheck()  # the gateway's sequence numbers
         self._seq_out = 0
         self.counts: collections.Counter[str] = collections.Counter()
 
@@ -68,10 +68,11 @@ class Firmware:
         except ProtocolError as exc:
             self.counts[exc.reason] += 1
             return
-        if self._seq_in is not None and not newer(seq, self._seq_in):
+        if not self.sequence.take(seq):
             self.counts["out_of_order"] += 1
             return
-        self._seq_in = seq
+        if self.sequence.restarted:  # a restarted gateway: obey it, from a Hold
+            self._hold("the gateway's sequence numbers started again")
         if isinstance(msg, JointTargets):
             if self.hold is not None or msg.tick < self.targets_tick:
                 self.counts["targets_ignored"] += 1

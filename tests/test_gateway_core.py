@@ -12,7 +12,7 @@ from interfaces import (FallEvent, Hold, JointTargets, Push, Reset, RobotReset, 
                         encode)
 from model.robot import joint_limits
 from plant.gateway.core import GatewayConfig, GatewayCore, GatewaySettingsError
-from plant.gateway.protocol import HEADER, MAGIC, VERSION, Datagram, ProtocolError, newer, pack, unpack
+from plant.gateway.protocol import HEADER, MAGIC, RESYNC_AFTER, VERSION, Datagram, ProtocolError, newer, pack, unpack
 from plant.sim.biped_sim import standing_pose
 
 ROBOT = ("127.0.0.1", 5001)
@@ -210,7 +210,18 @@ def test_out_of_order_datagrams_are_dropped_and_gaps_counted():
     link.core.datagram(pack(frame(1), 9), ROBOT, 0.01)
     link.core.datagram(pack(frame(2), 13), ROBOT, 0.02)
     assert [m.tick for m in link.out.events(SensorFrame)] == [0, 2]
-    assert link.core.problems[("127.0.0.1:5001", "out_of_order")] == 1 and link.core.datagrams_lost == 2
+    assert link.core.problems[("127.0.0.1:5001", "out_of_order")] == 1 and link.core.sequence.lost == 2
+
+
+def test_a_robot_that_counts_from_the_start_again_is_taken_back_and_held():
+    link = Link()
+    link.walk(range(30))  # sequence numbers 1..30
+    link.seq = 0  # the robot restarts: its datagrams number from 1 again, its ticks too
+    for k in range(RESYNC_AFTER):
+        link.send(frame(k), 0.3 + 0.01 * k)
+    assert link.core.frame.tick == 29 and link.core.problems[("127.0.0.1:5001", "out_of_order")] == RESYNC_AFTER
+    link.send(frame(RESYNC_AFTER), 0.5)
+    assert link.core.frame.tick == RESYNC_AFTER and link.out.sent(Hold)[-1].reason == "robot_restarted"
 
 
 def test_pushes_go_to_the_robot():

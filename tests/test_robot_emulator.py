@@ -16,7 +16,7 @@ from interfaces import Hold, JointTargets, Push, PushApplied, RobotReset, Sensor
 from orchestrator.results import DB_NAME
 from orchestrator.stack import LocalStack
 from plant.emulator import Firmware, FirmwareConfig
-from plant.gateway.protocol import pack, unpack
+from plant.gateway.protocol import RESYNC_AFTER, pack, unpack
 from plant.sim.biped_sim import standing_pose
 from plant.sim.config import SimConfig
 from plant.sim.service import SimPlant
@@ -105,6 +105,20 @@ def test_it_obeys_only_the_gateway_and_in_order():
     wire.fw.datagram(pack(Hold(tick=0, t=0.0, reason="fallen"), 7), GATEWAY, 0.0)  # a replay
     assert wire.fw.counts["foreign_source"] == 1 and wire.fw.counts["no_header"] == 1
     assert wire.fw.counts["out_of_order"] == 1 and wire.fw.hold is not None
+
+
+def test_a_restarted_gateway_is_obeyed_after_its_first_datagrams_from_a_hold():
+    wire = Wire()
+    wire.seq = 5000  # the gateway that ran so far
+    wire.send(JointTargets(tick=0, t=0.0, positions=standing_pose().tolist()))
+    wire.tick(2)
+    wire.seq = 0  # a new gateway: its numbers start again
+    for _ in range(RESYNC_AFTER):
+        wire.send(RobotReset(tick=2, t=0.02, seed=1, episode=1))
+    assert wire.fw.counts["out_of_order"] == RESYNC_AFTER and wire.fw.reset_to is None
+    wire.send(RobotReset(tick=2, t=0.02, seed=1, episode=1))
+    assert wire.fw.hold is not None and wire.fw.reset_to.episode == 1
+    assert wire.tick()[0].episode == 1 and wire.fw.hold is None
 
 
 def free_udp_port() -> int:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import signal
 import sys
 
 from orchestrator.params import add_params_argument, params_from_args
@@ -45,6 +46,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"biped robot-emulator: --watchdog: {args.watchdog} is not a positive number of seconds", file=sys.stderr)
         return 2
     sim = params_from_args(args).sim
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # stop as on Ctrl-C: the counters are printed
     config = FirmwareConfig(watchdog=args.watchdog, pusher=not args.no_pusher, truth=not args.no_truth)
     try:
         firmware = run(gateway, listen, sim, args.seed, config, args.duration)

@@ -31,7 +31,7 @@ import numpy as np
 from interfaces import FallEvent, Hold, JointTargets, Message, Push, Reset, RobotReset, SafetyEvent, SensorFrame
 from interfaces.robot import CONTROL_DT
 from model.robot import joint_limits
-from plant.gateway.protocol import FROM_ROBOT, Datagram, ProtocolError, newer, pack, unpack
+from plant.gateway.protocol import FROM_ROBOT, Datagram, ProtocolError, SequenceCheck, pack, unpack
 
 Address = tuple[str, int]
 MAX_SOURCES = 32  # distinct sources counted by name; the rest are counted as "other"
@@ -116,13 +116,12 @@ class GatewayCore:
         self.pending_reset: RobotReset | None = None
         self._reset_first = self._reset_last = 0.0
         self.fallen_episode = -1
-        self._seq_in: int | None = None
+        self.sequence = SequenceCheck()  # the robot's sequence numbers
         self._seq_out = 0
         self._lower, self._upper = joint_limits()["lower"], joint_limits()["upper"]
         self.trips: collections.Counter[str] = collections.Counter()  # SafetyEvents by kind
         self.dropped: collections.Counter[str] = collections.Counter()  # messages not passed on, by reason
         self.problems: collections.Counter[tuple[str, str]] = collections.Counter()  # (source, reason) dropped
-        self.datagrams_lost = 0  # sequence numbers the robot skipped (its datagrams lost on the way)
         self.clamped = 0  # JointTargets with a joint clamped to its URDF limit
         self.rate_limited = 0  # JointTargets with a joint slowed to max_joint_step
         self.pushes_forwarded = 0
@@ -143,14 +142,13 @@ class GatewayCore:
             return
         if self.robot is None:
             self.robot = source
-        if self._seq_in is not None:
-            if not newer(seq, self._seq_in):
-                self._problem(source, "out_of_order")
-                return
-            self.datagrams_lost += (seq - self._seq_in - 1) % 2**32
-        self._seq_in = seq
+        if not self.sequence.take(seq):
+            self._problem(source, "out_of_order")
+            return
         if kind is Datagram.SENSOR_FRAME:
             self._frame(msg, now)
+            if self.sequence.restarted:
+                self._hold("robot_restarted", f"the robot's sequence numbers started again at {seq}")
         else:  # PushApplied, GroundTruth: evaluation and acknowledgements, passed on
             self.out.to_bus(msg)
 
@@ -257,7 +255,7 @@ class GatewayCore:
             "since_datagram_s": "" if self.frame_wall is None else f"{now - self.frame_wall:.3f}",
             "watchdog_trips": ", ".join(f"{k} {n}" for k, n in sorted(self.trips.items())) or "none",
             "clamped": str(self.clamped), "rate_limited": str(self.rate_limited),
-            "datagrams_lost": str(self.datagrams_lost), "pushes_forwarded": str(self.pushes_forwarded),
+            "datagrams_lost": str(self.sequence.lost), "pushes_forwarded": str(self.pushes_forwarded),
         }
 
     # ------------------------------------------------------------------ internals

@@ -28,6 +28,9 @@ VERSION = 1
 HEADER = struct.Struct(">2sBBI")  # magic, version, type, sequence number
 MAX_DATAGRAM = 1400  # bytes: below an Ethernet MTU, so a datagram is never fragmented
 SEQ_MOD = 2**32
+#: datagrams in a row not newer than the last one taken, after which a receiver takes the next one as its
+#: new base: the sender restarted and counts from the start again (a replay can at most cause that)
+RESYNC_AFTER = 10
 
 
 class Datagram(enum.IntEnum):
@@ -95,3 +98,27 @@ def unpack(data: bytes) -> Decoded:
 def newer(seq: int, last: int) -> bool:
     """``seq`` comes after ``last`` in uint32 serial-number arithmetic (RFC 1982): up to 2^31 ahead."""
     return 0 < (seq - last) % SEQ_MOD < SEQ_MOD // 2
+
+
+class SequenceCheck:
+    """A receiver's view of one sender's sequence numbers: ``take(seq)`` says whether to act on the datagram.
+    Late, duplicated or replayed datagrams are refused; after ``RESYNC_AFTER`` refusals in a row the next one is
+    taken as a new base (``restarted`` is then True until the next ``take``)."""
+
+    def __init__(self) -> None:
+        self.last: int | None = None
+        self.refused_in_row = 0
+        self.lost = 0  # sequence numbers skipped by the sender's datagrams that were taken
+        self.restarted = False
+
+    def take(self, seq: int) -> bool:
+        self.restarted = False
+        if self.last is not None and not newer(seq, self.last):
+            self.refused_in_row += 1
+            if self.refused_in_row <= RESYNC_AFTER:
+                return False
+            self.restarted = True
+        elif self.last is not None:
+            self.lost += (seq - self.last - 1) % SEQ_MOD
+        self.last, self.refused_in_row = seq, 0
+        return True
