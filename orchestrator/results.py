@@ -21,7 +21,8 @@ campaign  one row: name, file, file_hash (sha256 of the TOML), code_version
 trials    one row per episode (Reset .. fall or end of its pushes): worker,
           robot, mode, seed, started, walking_fall (1 if the robot fell walking,
           before the push; the push was retried in a new trial), failure (why the
-          stack failed during this trial, or NULL)
+          stack failed during this trial, or NULL), code_version (of the run that
+          measured it: a --resume may run newer code than the campaign row's)
 pushes    one row per push: mode, repeat, push_index, trial_id, impulse (N s),
           direction_x/_y, duration (s), at_tick (plant tick of the push),
           phase (CPG gait phase at the push, rad), valid (0 if a service died
@@ -71,7 +72,7 @@ CREATE TABLE IF NOT EXISTS campaign (
     code_version TEXT, spec TEXT, params TEXT, backend TEXT, started REAL);
 CREATE TABLE IF NOT EXISTS trials (
     id INTEGER PRIMARY KEY, worker INTEGER, robot TEXT, mode TEXT, seed INTEGER, started REAL,
-    walking_fall INTEGER NOT NULL DEFAULT 0, failure TEXT);
+    walking_fall INTEGER NOT NULL DEFAULT 0, failure TEXT, code_version TEXT);
 CREATE TABLE IF NOT EXISTS pushes (
     id INTEGER PRIMARY KEY, {_PUSH_DEFS}, UNIQUE (mode, repeat, push_index));
 CREATE TABLE IF NOT EXISTS steps (
@@ -194,6 +195,7 @@ class ResultStore:
         out_dir = Path(out_dir)
         self.path = out_dir / DB_NAME
         self._lock = threading.Lock()
+        self.code_version = code_version()  # recorded with every trial this store writes
         if out_dir.exists() and not out_dir.is_dir():
             raise ResultStoreError(f"{out_dir}: not a folder")
         try:
@@ -220,6 +222,8 @@ class ResultStore:
                 columns = {row[1] for row in self._db.execute("PRAGMA table_info(pushes)")}
                 if "invalid_reason" not in columns:  # a database of an earlier version
                     self._db.execute("ALTER TABLE pushes ADD COLUMN invalid_reason TEXT")
+                if "code_version" not in {row[1] for row in self._db.execute("PRAGMA table_info(trials)")}:
+                    self._db.execute("ALTER TABLE trials ADD COLUMN code_version TEXT")
         except BaseException:
             self._db.close()
             raise
@@ -286,8 +290,8 @@ class ResultStore:
 
     def new_trial(self, worker: int, robot: str, mode: str, seed: int) -> int:
         with self._transaction("cannot store a trial") as db:
-            cur = db.execute("INSERT INTO trials (worker, robot, mode, seed, started) VALUES (?, ?, ?, ?, ?)",
-                             (worker, robot, mode, seed, time.time()))
+            cur = db.execute("INSERT INTO trials (worker, robot, mode, seed, started, code_version) "
+                             "VALUES (?, ?, ?, ?, ?, ?)", (worker, robot, mode, seed, time.time(), self.code_version))
             return int(cur.lastrowid)
 
     def mark_walking_fall(self, trial_id: int) -> None:

@@ -114,6 +114,27 @@ def test_a_database_of_the_earlier_schema_gets_the_invalid_reason_column(tmp_pat
     con.close()
 
 
+
+def test_every_trial_records_the_code_version_that_measured_it_and_the_report_names_others(tmp_path):
+    from orchestrator.report.data import read_campaign
+    from orchestrator.report.markdown import _other_versions
+
+    con = sqlite3.connect(tmp_path / DB_NAME)  # a trials table of the earlier schema, one old trial
+    con.execute("CREATE TABLE trials (id INTEGER PRIMARY KEY, worker INTEGER, robot TEXT, mode TEXT, seed INTEGER, "
+                "started REAL, walking_fall INTEGER NOT NULL DEFAULT 0, failure TEXT)")
+    con.execute("INSERT INTO trials (worker, mode) VALUES (0, 'open_loop')")
+    con.commit()
+    con.close()
+    store = ResultStore(tmp_path)
+    store.write_campaign("c", "c.toml", "ab" * 32, "v-old", {}, {}, "services")
+    store.new_trial(0, "r0", "open_loop", 1)
+    store.new_trial(0, "r0", "open_loop", 2)
+    store.close()
+    campaign, _ = read_campaign(tmp_path / DB_NAME)
+    assert campaign.trial_code_versions == {store.code_version: 2} and store.code_version
+    assert _other_versions(campaign) == f" (trials also measured with `{store.code_version}`: 2)"
+
+
 # ------------------------------------------------------------------ 2. learning runs replay exactly
 def test_discard_run_moves_the_rows_and_their_steps_in_one_transaction(tmp_path):
     store = ResultStore(tmp_path)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import sqlite3
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +21,7 @@ class Campaign:
     code_version: str
     backend: str  # "services" | "in-process"
     params: dict | None  # the resolved parameter tree the stacks ran with (orchestrator/params.py)
+    trial_code_versions: dict[str, int] = field(default_factory=dict)  # code version -> trials it measured
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,8 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
         row = db.execute("SELECT name, file, file_hash, code_version, backend, params FROM campaign WHERE id = 1"
                          ).fetchone()
         walking = dict(db.execute("SELECT mode, SUM(walking_fall) FROM trials GROUP BY mode"))
+        versions = {} if "code_version" not in {r[1] for r in db.execute("PRAGMA table_info(trials)")} else dict(
+            db.execute("SELECT code_version, COUNT(*) FROM trials WHERE code_version IS NOT NULL GROUP BY code_version"))
         invalid = dict(db.execute("SELECT mode, COUNT(*) FROM pushes WHERE valid != 1 OR valid IS NULL GROUP BY mode"))
         valid = db.execute("SELECT mode, repeat, push_index, impulse, fell, recovery_steps, step_sizes FROM pushes "
                            "WHERE valid = 1 ORDER BY id").fetchall()
@@ -66,7 +69,7 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
     steps: dict[str, dict[int, list[tuple[float, float]]]] = {}
     for mode, push_id, sx, cx, pitch in step_rows:
         steps.setdefault(mode, {}).setdefault(push_id, []).append((sx - cx, pitch))
-    campaign = Campaign(*row[:5], json.loads(row[5]) if row[5] else None) if row else \
+    campaign = Campaign(*row[:5], json.loads(row[5]) if row[5] else None, versions) if row else \
         Campaign("unknown", "unknown", "unknown", "unknown", "unknown", None)
     return campaign, {m: ModePushes(
         keys=[(repeat, index) for repeat, index, *_ in rows],

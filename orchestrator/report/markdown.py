@@ -19,7 +19,7 @@ def _header(campaign: Campaign, db_name: str, summary: dict[str, dict]) -> list[
     return [f"# Push campaign report: {campaign.name}", "",
             f"- campaign file: `{campaign.file}`",
             f"- file hash (sha256): `{campaign.file_hash}`",
-            f"- code version: `{campaign.code_version}`, backend: {campaign.backend}",
+            f"- code version: `{campaign.code_version}`{_other_versions(campaign)}, backend: {campaign.backend}",
             "- parameters: the resolved tree is stored in the database (`SELECT params FROM campaign`); "
             "`biped params --campaign FILE` prints it for the file",
             f"- database: `{db_name}` (only pushes with valid = 1 count)", "",
@@ -98,3 +98,11 @@ def document(campaign: Campaign, db_name: str, summary: dict[str, dict], paired:
     if learning:
         lines += _learning(learning)
     return "\n".join(lines)
+
+
+def _other_versions(campaign) -> str:
+    """Other code versions that measured trials (a --resume on newer code), with their trial counts."""
+    others = {v: n for v, n in campaign.trial_code_versions.items() if v != campaign.code_version}
+    if not others:
+        return ""
+    return " (trials also measured with " + ", ".join(f"`{v}`: {n}" for v, n in sorted(others.items())) + ")"
