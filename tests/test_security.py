@@ -54,7 +54,8 @@ def test_acl_keys_come_from_the_key_catalog_with_any_robot():
     assert acl["enabled"] and acl["default_permission"] == "deny"
     assert all(r["permission"] == "allow" for r in acl["rules"])
     puts = {r["id"].removesuffix("-put"): set(r["key_exprs"]) for r in acl["rules"] if r["id"].endswith("-put")}
-    assert puts["plant"] == {security.any_robot(k) for k in (keys.sensors, keys.truth, keys.fall, keys.push_applied)}
+    assert puts["plant"] == {security.any_robot(k) for k in (keys.sensors, keys.truth, keys.fall, keys.push_applied,
+                                                             keys.safety)}
     assert puts["orchestrator"] == {security.any_robot(k) for k in (keys.command, keys.push, keys.reset)}
     owners: dict[str, list[str]] = {}
     for role, ks in puts.items():
