@@ -45,6 +45,7 @@ from services.runtime.config import RuntimeConfig
 log = logging.getLogger("biped.campaign")
 STALL_S = 15.0  # wall seconds without ground truth = the stack is stuck
 #: a robot gateway's Holds that are not the consequence of a fall: the trial did not run as planned (invalid)
+TRUTH_WAIT_S = 2.0  # s an attached stack has to show ground truth
 HOLDS_THAT_ARE_NO_FALL = frozenset({"command_timeout", "link_lost", "robot_restarted", "unsafe_targets"})
 CHECK_S = 0.1  # s: the processes and liveliness are checked this often while events flow, and after this silence
 ROUTER_RESTARTS = 3  # router deaths a campaign recovers from; the next one fails it
@@ -111,12 +112,24 @@ SERVICE_SECTIONS = {"plant": "sim", "estimation": "estimator", "analytic": "capt
                     "motion": "cpg"}
 
 
+def truth_flows(client, robot: str) -> bool:
+    """Whether a GroundTruth of ``robot`` arrives within TRUTH_WAIT_S (campaigns measure from it)."""
+    from interfaces import keys
+
+    seen = threading.Event()
+    sub = client.session.declare_subscriber(keys.truth(robot), lambda _sample: seen.set())
+    try:
+        return seen.wait(TRUTH_WAIT_S)
+    finally:
+        sub.undeclare()
+
+
 def survey_attached(c: Campaign, robots: list[str], modes: list[str], config: RuntimeConfig) -> str:
     """Check that the running stacks of ``robots`` can measure ``modes`` of ``c`` as it says: every service of
     the modes alive and answering its health, each running the campaign's resolved parameters (the digest in
     its health), no learning mode (an attached learner cannot be reset to zero over the bus). Returns the
     backend description stored with the results, e.g. ``attached r0 (sim plant, realtime)``; CampaignFailed
-    (one line) otherwise."""
+    (one line) otherwise; also when a stack's plant publishes no ground truth (a robot without motion capture)."""
     from interfaces import LEARNING_MODES, keys
     from orchestrator.stack import BusClient, endpoint_reachable
     from services.runtime.params import digest
@@ -159,6 +172,9 @@ def survey_attached(c: Campaign, robots: list[str], modes: list[str], config: Ru
                         f"(BIPED_PARAMS from `biped params --json --campaign FILE`) or give the campaign the stack's")
                 info[name] = health.info
             plant = info.get("plant", {})
+            if not truth_flows(client, robot):
+                raise CampaignFailed(f"--attach: {robot}: its plant publishes no ground truth within "
+                                     f"{TRUTH_WAIT_S:g} s (a robot without motion capture cannot be measured)")
             described.append(f"{robot} ({plant.get('plant', '?')} plant, {plant.get('timing', '?')})")
     finally:
         client.close()

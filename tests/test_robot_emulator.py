@@ -8,11 +8,14 @@ import socket
 import sqlite3
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
 
 from interfaces import Hold, JointTargets, Push, PushApplied, RobotReset, SensorFrame, mode_services
+from orchestrator import campaign as campaign_file
+from orchestrator.campaign_runner import CampaignFailed, survey_attached
 from orchestrator.results import DB_NAME
 from orchestrator.stack import LocalStack
 from plant.emulator import Firmware, FirmwareConfig
@@ -134,7 +137,7 @@ def test_one_campaign_runs_on_the_simulator_and_through_gateway_and_emulator(tmp
     campaign with the defaults."""
     config = private_config("sim2")
     path = tiny_campaign("two.toml", name="two", modes=["open_loop", "analytic"], workers=1, push={"count": 2})
-    udp = free_udp_port()
+    udp, robot_port = free_udp_port(), free_udp_port()
     gateway_env = {"BIPED_PLANT": "gateway", "BIPED_GATEWAY_LISTEN": f"127.0.0.1:{udp}",
                    "BIPED_GATEWAY_COMMAND_TIMEOUT_TICKS": "20", "BIPED_GATEWAY_LINK_TIMEOUT_S": "0.3"}
     env = {**os.environ, "BIPED_ZENOH_CONNECT": config.endpoints[0]}
@@ -144,9 +147,18 @@ def test_one_campaign_runs_on_the_simulator_and_through_gateway_and_emulator(tmp
         with LocalStack(robot_config, mode_services("analytic"), tmp_path / robot, extra):
             emulator = None
             if robot == "gw2":
-                emulator = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "robot-emulator", "--gateway",
-                                             f"127.0.0.1:{udp}", "--listen", "127.0.0.1:0"], env=env,
-                                            stdout=subprocess.DEVNULL, stderr=open(tmp_path / "emulator.log", "wb"))
+                emulator_argv = [sys.executable, "-m", "orchestrator.cli", "robot-emulator", "--gateway",
+                                 f"127.0.0.1:{udp}", "--listen", f"127.0.0.1:{robot_port}"]
+                # a robot without motion capture cannot be measured: the campaign refuses it before it starts
+                with subprocess.Popen([*emulator_argv, "--no-truth"], env=env, stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL) as blind:
+                    with pytest.raises(CampaignFailed, match="gw2: its plant publishes no ground truth"):
+                        time.sleep(3)
+                        survey_attached(campaign_file.load(path)[0], ["gw2"], ["analytic"], robot_config)
+                    blind.terminate()
+                # the robot restarts (its ticks and sequence numbers from the start): the gateway takes it back
+                emulator = subprocess.Popen(emulator_argv, env=env, stdout=subprocess.DEVNULL,
+                                            stderr=open(tmp_path / "emulator.log", "wb"))
             try:
                 assert emulator is None or emulator.poll() is None, (tmp_path / "emulator.log").read_text()
                 out = tmp_path / f"out-{robot}"
