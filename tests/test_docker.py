@@ -21,9 +21,10 @@ from pathlib import Path
 
 import pytest
 
-from interfaces import JointTargets, SensorFrame, decode, encode
+from interfaces import JointTargets, SensorFrame
 from orchestrator.commands.secrets import write_secrets
 from orchestrator.results import DB_NAME
+from plant.gateway.protocol import pack, unpack
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[1]
@@ -301,13 +302,13 @@ def test_the_robot_profile_answers_a_datagram_from_the_host(stack):
             deadline = time.monotonic() + 30
             k = 0
             while answer is None and time.monotonic() < deadline:
-                sock.sendto(encode(SensorFrame(tick=k, t=k * 0.01, episode=0, joint_pos=[0.0] * 12,
-                                               joint_vel=[0.0] * 12, imu_quat=[1.0, 0.0, 0.0, 0.0],
-                                               imu_gyro=[0.0] * 3, imu_acc=[0.0, 0.0, 9.81])), ("127.0.0.1", port))
-                k += 1
+                k += 1  # the header's sequence number and the tick (docs/robot-protocol.md)
+                sock.sendto(pack(SensorFrame(tick=k, t=k * 0.01, episode=0, joint_pos=[0.0] * 12,
+                                             joint_vel=[0.0] * 12, imu_quat=[1.0, 0.0, 0.0, 0.0],
+                                             imu_gyro=[0.0] * 3, imu_acc=[0.0, 0.0, 9.81]), k), ("127.0.0.1", port))
                 try:
-                    data, _ = sock.recvfrom(65536)
-                    answer = decode(data, JointTargets)
+                    msg = unpack(sock.recvfrom(2048)[0]).msg
+                    answer = msg if isinstance(msg, JointTargets) else None
                 except socket.timeout:
                     pass
         assert answer is not None, "no JointTargets came back through the gateway's UDP port"

@@ -201,7 +201,7 @@ def invalid_values(t) -> st.SearchStrategy:
             bad.append(st.just([0.0] * (t.min_length - 1)))
         bad.append(st.builds(lambda v: [v] * max(n, 1), invalid_values(t.item_type)))
     elif isinstance(t, MI.DictType):
-        bad = [st.sampled_from([[1, 2], "{}", {"k": "not-an-int"}, {"k": 1.5}])]
+        bad = [st.sampled_from([[1, 2], "{}"]), st.builds(lambda v: {"k": v}, invalid_values(t.value_type))]
     else:
         raise NotImplementedError(f"no invalid values for {t!r}: extend invalid_values")
     return st.one_of(bad)
