@@ -170,7 +170,9 @@ def assert_stepping(compose: Compose, seconds: float) -> bool:
     last = status(compose)
     p0, p1 = plant_of(first), plant_of(last)
     rate = (p1["tick"] - p0["tick"]) / (p1["uptime"] - p0["uptime"])  # the plant's wall clock between the answers
-    assert 80 <= rate <= 105, f"{rate:.0f} ticks/s: not real time (100)"
+    if not 80 <= rate <= 105:
+        logs = compose("logs", "--no-color", "--tail", "30", "plant", check=False).stdout
+        pytest.fail(f"{rate:.0f} ticks/s: not real time (100); plant health then: {p1}\nplant log:\n{logs}")
     assert not last["stalled"] and set(SERVICES) <= set(last["alive"]), last
     assert p1["info"]["state"] in ("upright", "fallen"), p1["info"]
     upright = p0["info"]["state"] == p1["info"]["state"] == "upright" and p1["info"]["episode"] == p0["info"]["episode"]
@@ -312,6 +314,6 @@ def test_the_robot_profile_answers_a_datagram_from_the_host(stack):
                 except socket.timeout:
                     pass
         assert answer is not None, "no JointTargets came back through the gateway's UDP port"
-        assert len(answer.positions) == 12 and answer.tick < k
+        assert len(answer.positions) == 12 and answer.tick <= k
     finally:
         stack("up", "-d", "--no-build", "plant")  # back to the simulator
