@@ -395,7 +395,7 @@ class AttachedBackend(BusBackend):
         if missing:
             raise self._start_failed(RuntimeError(f"{', '.join(missing)} not alive after {ATTACH_WAIT_S:.0f} s"))
         self._started()
-        # the plant's current episode from its health: a fallen simulated robot may publish no ground truth
+        # the plant's current episode from its health, which it answers whether ground truth flows or not
         plant = health.ask(self.session, self.robot, "plant", timeout=2.0)
         if plant is None:
             raise self._start_failed(RuntimeError("its plant does not answer its health"))

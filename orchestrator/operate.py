@@ -109,7 +109,7 @@ class Operator:
                            "`biped status` lists the plant's rejections)")
 
     def episode(self) -> int:
-        """The plant's current episode, from its health (a fallen simulated robot may publish no ground truth)."""
+        """The plant's current episode, from its health (answered whether ground truth flows or not)."""
         plant = health.ask(self.session, self.config.robot, "plant", timeout=self.timeout)
         if plant is None:
             raise OperateError(f"the plant of {self.config.robot} does not answer its health within "

@@ -170,7 +170,7 @@ class GatewayCore:
         tilt = tilt_of(frame.imu_quat)
         if tilt > self.config.fall_tilt and self.fallen_episode != frame.episode:
             self.fallen_episode = frame.episode
-            self.out.to_bus(FallEvent(tick=frame.tick, t=frame.t, reason="tilt", tilt=min(tilt, 10.0),
+            self.out.to_bus(FallEvent(tick=frame.tick, t=frame.t, reason="tilt", tilt=tilt,
                                       episode=frame.episode, detail=f"IMU tilt {math.degrees(tilt):.1f} deg"))
             self._hold("fallen", f"IMU tilt {math.degrees(tilt):.1f} deg")
         if was_holding and self.holding:  # held since an earlier frame: repeat (a lost Hold is repaired in a tick)
