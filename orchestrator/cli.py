@@ -30,6 +30,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("orchestrator.commands.demo", "the main job: a short push campaign and its figures"),
     "bench": ("bench.cli", "benchmarks that print JSON"),
     "trial": ("orchestrator.trial", "one lockstep trial of the full stack, result as JSON"),
+    "replay": ("orchestrator.commands.replay", "render recordings (.rrd) to a GIF or MP4, side by side"),
+    "view": ("orchestrator.commands.view", "follow a running robot in the Rerun viewer, or save it as a recording"),
     "campaign": ("orchestrator.campaign_cli", "run and report push campaigns"),
     "params": ("orchestrator.commands.params", "print the resolved parameter tree with every default"),
     "fmu": ("orchestrator.commands.fmu", "build, check and co-simulate the pendulum-cart FMU"),

@@ -86,9 +86,11 @@ def next_event(link: RobotLink, check: Callable[[], str | None] | None, timeout:
 
 
 def record_trial(link: RobotLink, mode: str, step_size, seed: int, duration: float,
-                 pushes: list[PushSpec], episode: int, check: Callable[[], str | None] | None = None) -> Recording:
+                 pushes: list[PushSpec], episode: int, check: Callable[[], str | None] | None = None,
+                 on_truth: Callable[[float], None] = lambda t: None) -> Recording:
     """Run one episode on an up-and-running stack; ``episode`` is the number the Reset will start.
-    ``check()`` names a dead process of the stack, or returns None (StackDied then; LocalStack.failure)."""
+    ``check()`` names a dead process of the stack, or returns None (StackDied then; LocalStack.failure);
+    ``on_truth(t)`` sees the plant time (s since the episode's start) of every ground-truth sample."""
     link.command(mode, step_size)
     link.reset(seed)
     while not (isinstance(first := next_event(link, check, 20.0), GroundTruth) and first.episode >= episode):
@@ -107,6 +109,7 @@ def record_trial(link: RobotLink, mode: str, step_size, seed: int, duration: flo
             continue
         if isinstance(ev, GroundTruth):
             rec.truth.append(ev)
+            on_truth(ev.t - first.t)
             if ev.tick >= end or (rec.fall is not None and ev.tick >= rec.fall.tick):
                 rec.truth = until_fall(rec.truth, rec.fall)
                 return rec
@@ -116,8 +119,10 @@ def record_trial(link: RobotLink, mode: str, step_size, seed: int, duration: flo
             rec.fall = ev
 
 
-def summarize(rec: Recording, startup: float) -> dict:
-    """The trial's figures; gait figures over the steps after ``startup`` s (the CPG's start-up)."""
+def summarize(rec: Recording, startup: float, estimated: bool = True) -> dict:
+    """The trial's figures; gait figures over the steps after ``startup`` s (the CPG's start-up).
+    ``steps`` are counted from the ground-truth soles; ``estimated_steps`` are the StepEvents of the
+    estimation service, None when the mode runs without it (``estimated`` False: open loop)."""
     tr = rec.truth
     t0 = tr[0].t
     t = np.array([g.t for g in tr]) - t0
@@ -137,7 +142,7 @@ def summarize(rec: Recording, startup: float) -> dict:
         "foot_clearance_m": round(float(np.median(clear)), 4) if len(clear) else None,
         "drift_m": round(gait_metrics.drift(lf, rf), 4),
         "max_tilt": round(float(tilt.max()), 4),
-        "estimated_steps": len(rec.steps),
+        "estimated_steps": len(rec.steps) if estimated else None,
         "trajectory_hash": trajectory_hash(rec.truth),
     }
 
@@ -153,9 +158,10 @@ def trajectory_hash(truth: list[GroundTruth]) -> str:
 
 def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float = 0.0, pushes=(),
               seed: int = 0, config: RuntimeConfig | None = None, run_dir: Path | None = None,
-              health: bool = False, params: StackParams = StackParams()) -> dict:
+              health: bool = False, params: StackParams = StackParams(), record: Path | None = None) -> dict:
     """Bring up a private stack with ``params``, run one trial, tear it down; the JSON-able result, with the
-    resolved parameters and the code version it was made with."""
+    resolved parameters and the code version it was made with. ``record``: also write the trial's
+    recording (Rerun .rrd) there."""
     from orchestrator.results import code_version
     from orchestrator.params import to_builtins
 
@@ -168,12 +174,19 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
     session = zenoh.open(config.zenoh_config("client"))
     link = RobotLink(session, config.robot)
     live = Liveliness(session, config.robot)
+    recording = None
     try:
+        if record is not None:
+            recording = start_recording(session, config.robot, record, dict(
+                command="biped trial", mode=mode, seed=seed, duration_s=duration, step_size_m=step_size,
+                pushes=", ".join(f"{p.impulse} N·s at {p.at} s along {p.direction}" for p in pushes) or "none",
+                code_version=code_version(), params=to_builtins(params)))
         t_run = time.monotonic()
-        rec = record_trial(link, mode, (step_size, 0.0, 0.0), seed, duration, list(pushes), episode=1,
-                           check=lambda: stack.failure(live.lost))
+        with progress_of(duration, f"{mode} trial") as bar:
+            rec = record_trial(link, mode, (step_size, 0.0, 0.0), seed, duration, list(pushes), episode=1,
+                               check=lambda: stack.failure(live.lost), on_truth=bar)
         wall_run = time.monotonic() - t_run
-        result = summarize(rec, params.cpg.stand_time + params.cpg.ramp_time)
+        result = summarize(rec, params.cpg.stand_time + params.cpg.ramp_time, "estimation" in stack.services)
         result.update(mode=mode, seed=seed, wall_time=round(time.monotonic() - wall0, 2),
                       loop_rtf=round(result["sim_time"] / wall_run, 2), commanded_step_size=step_size)
         if health:
@@ -184,23 +197,60 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
             result["deadline_misses"] = {s: h.deadline_misses for s, h in health_of.items()}
             admin.close()
         result.update(code_version=code_version(), params=to_builtins(params))
+        if recording is not None:
+            result["recording"] = str(record)
         return result
     finally:
+        if recording is not None:
+            recording.close()
         live.close()
         link.close()
         session.close()
         stack.stop()
 
 
+def start_recording(session, robot: str, path: Path, info: dict):
+    """A FileRecording of the robot's bus to ``path`` (orchestrator.recording)."""
+    from orchestrator.recording.bus import FileRecording
+
+    return FileRecording(session, robot, path, info)
+
+
+class progress_of:
+    """A progress bar of ``total`` s of plant time on stderr (tqdm; silent when stderr is not a terminal);
+    call it with the plant time reached (s)."""
+
+    def __init__(self, total: float, what: str) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=round(total, 2), desc=what, unit="s plant", leave=False,
+                        disable=not sys.stderr.isatty(), bar_format="{desc}: {bar} {n:.1f}/{total:.1f} s plant {elapsed}")
+        self.shown = 0.0
+
+    def __call__(self, t: float) -> None:
+        if t - self.shown >= 0.1:
+            self.bar.update(round(t - self.shown, 2))
+            self.shown = t
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.bar.close()
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     from orchestrator.params import add_params_argument
 
     parser.add_argument("--mode", choices=MODES, default="open_loop", help="controller mode (default %(default)s)")
-    parser.add_argument("--duration", type=float, default=20.0, help="plant time, s")
-    parser.add_argument("--step-size", type=float, default=0.0, help="commanded sagittal step size, m/step")
+    parser.add_argument("--duration", type=float, default=20.0, help="plant time, s (default %(default)s)")
+    parser.add_argument("--step-size", type=float, default=0.0,
+                        help="commanded sagittal step size, m/step (default %(default)s)")
     parser.add_argument("--push", type=PushSpec.parse, action="append", default=[], metavar="J@T",
                         help="push of J N s from behind at T s (repeatable; J@T:DX,DY for a direction)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the plant's noise (default %(default)s)")
+    parser.add_argument("--record", type=Path, metavar="FILE.rrd",
+                        help="write the trial's recording (Rerun .rrd: robot, footsteps, push, time series)")
     parser.add_argument("--health", action="store_true", help="add each service's handler p99 (ms) and deadline misses")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     add_params_argument(parser)
@@ -212,10 +262,17 @@ def main(args: argparse.Namespace) -> int:
     from orchestrator.params import params_from_args
 
     params = params_from_args(args)
+    if args.record is not None:
+        from orchestrator.recording import ViewerMissing, require_rerun
+        try:
+            require_rerun()
+        except ViewerMissing as exc:
+            print(f"biped trial: --record: {exc}", file=sys.stderr)
+            return 2
     try:
         result = run_trial(args.mode, args.duration, args.step_size, args.push, args.seed, health=args.health,
-                           params=params)
-    except (StackDied, RuntimeError) as exc:  # RuntimeError: the stack did not come up
+                           params=params, record=args.record)
+    except (StackDied, RuntimeError) as exc:  # RuntimeError: the stack did not come up; ViewerMissing
         print(f"biped trial: {exc}", file=sys.stderr)
         return 1
     print_result(result, args.json)

@@ -45,7 +45,11 @@ def serve_plant(plant: Plant, config: RuntimeConfig, kind: str, params: str | No
     robot = svc.robot
     pub_sensors, pub_truth, pub_fall, pub_applied = (svc.publisher(k(robot)) for k in (
         keys.sensors, keys.truth, keys.fall, keys.push_applied))
-    svc.on(keys.reset(robot), Reset, lambda m: plant.request_reset(m.seed))
+    def on_reset(reset: Reset) -> None:
+        log.info("reset requested (seed %d): episode %d ends", reset.seed, plant.episode)
+        plant.request_reset(reset.seed)
+
+    svc.on(keys.reset(robot), Reset, on_reset)
 
     def on_push(push: Push) -> None:
         reason = plant.request_push(push)
@@ -70,10 +74,13 @@ def serve_plant(plant: Plant, config: RuntimeConfig, kind: str, params: str | No
         svc.mark_tick(plant.tick, plant.t)
         if plant.episode != episode:
             svc.info.update(state="upright", episode=str(plant.episode))
+            log.info("episode %d starts at tick %d", plant.episode, plant.tick)
         for applied in plant.take_applied():
+            log.info("push %d applied at tick %d: %.2f N s along (%.2f, %.2f) for %.2f s", applied.push_id,
+                     applied.tick, applied.impulse, *applied.direction, applied.duration)
             pub_applied.put(applied)
         if event is not None:
-            log.info("fall: %s (%s)", event.reason, event.detail)
+            log.info("fall at tick %d: %s (%s)", event.tick, event.reason, event.detail)
             svc.info["state"] = "fallen"
             pub_fall.put(event)
         publish_tick()

@@ -33,7 +33,7 @@ def serve(config: RuntimeConfig) -> None:
     robot = svc.robot
     out = svc.publisher(keys.footstep(robot))
     state = {"command": startup_command()}
-    svc.on(keys.command(robot), WalkCommand, lambda m: state.__setitem__("command", m))
+    svc.on_command(lambda m: state.__setitem__("command", m))
     svc.on_tick({"state": (keys.state(robot), StateEstimate)},
                 lambda tick, msgs: out.put(plan_for(msgs["state"], state["command"], params)), trigger="state")
     svc.run()

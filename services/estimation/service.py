@@ -58,7 +58,7 @@ def serve(config: RuntimeConfig) -> None:
     robot = svc.robot
     pub_state, pub_step = svc.publisher(keys.state(robot)), svc.publisher(keys.step(robot))
     latched = {"command": startup_command()}
-    svc.on(keys.command(robot), WalkCommand, lambda m: latched.__setitem__("command", m))
+    svc.on_command(lambda m: latched.__setitem__("command", m))
 
     def handle(tick: int, msgs: dict) -> None:
         state, step = node.tick(msgs["sensors"], latched["command"])

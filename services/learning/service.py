@@ -311,7 +311,7 @@ def serve(config: RuntimeConfig) -> None:
         """An event far ahead of the estimates would schedule its update for a tick that does not come."""
         return None if join.accepts(ev.tick, time.monotonic()) else "tick_ahead"
 
-    svc.on(keys.command(robot), WalkCommand, lambda m: latched.__setitem__("command", m))
+    svc.on_command(lambda m: latched.__setitem__("command", m))
     svc.on(keys.step(robot), StepEvent, lambda ev: submit(node.step_job(ev, latched["command"])), check=event_problem)
     svc.on(keys.fall(robot), FallEvent, lambda ev: submit(node.fall_job(ev, latched["command"])), check=event_problem)
     try:

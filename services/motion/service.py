@@ -72,5 +72,5 @@ def serve(config: RuntimeConfig) -> None:
         latched["command"] = cmd
         join.set_required(["sensors", *mode_inputs(cmd.mode)])
 
-    svc.on(keys.command(robot), WalkCommand, on_command)
+    svc.on_command(on_command)
     svc.run()

@@ -70,8 +70,11 @@ ROLES: dict[str, Role] = {r.name: r for r in (
     _role("learning", (keys.offsets,), (keys.command, keys.step, keys.fall, keys.state)),
     _role("motion", (keys.joint_targets,), (keys.sensors, keys.footstep, keys.offsets, keys.state, keys.command)),
     _role("orchestrator", (keys.command, keys.push, keys.reset),
-          (keys.truth, keys.fall, keys.step, keys.joint_targets, keys.push_applied, keys.safety), service=False,
-          admin=True),
+          (keys.truth, keys.fall, keys.step, keys.joint_targets, keys.push_applied, keys.safety,
+           keys.sensors, keys.footstep, keys.offsets), service=False, admin=True),
+    # `biped view`: watches a robot (what a recording shows) and can command nothing
+    _role("viewer", (), (keys.sensors, keys.truth, keys.footstep, keys.step, keys.offsets, keys.push_applied,
+                         keys.fall, keys.safety), service=False),
 )}
 #: the role of the orchestrator, `biped status` and any other operator's client session
 OPERATOR = "orchestrator"

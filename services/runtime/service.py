@@ -124,6 +124,22 @@ class Service:
 
         self._subscribe(key, deliver)
 
+    def on_command(self, handler: Handler) -> None:
+        """``on`` for the robot's WalkCommand, logging each change of mode, step size or learning switch."""
+        from interfaces import WalkCommand
+
+        last: list[tuple | None] = [None]
+
+        def latch(cmd: WalkCommand) -> None:
+            now = (cmd.mode, tuple(cmd.step_size), cmd.learning)
+            if now != last[0]:
+                log.info("%s: mode %s, step size %s m/step, learning %s", self.name, cmd.mode,
+                         [round(v, 4) for v in cmd.step_size], "on" if cmd.learning else "off")
+                last[0] = now
+            handler(cmd)
+
+        self.on(keys.command(self.robot), WalkCommand, latch)
+
     def on_tick(
         self,
         inputs: dict[str, tuple[str, type[Message]]],
@@ -287,6 +303,8 @@ class Service:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, lambda *_: self.stop())
         self._token = self.session.liveliness().declare_token(keys.alive(self.robot, self.name))
+        log.info("%s: serving robot %s via %s, %s timing%s", self.name, self.robot, ", ".join(self.config.endpoints),
+                 self.timing, "".join(f", {k} {self.info[k]}" for k in ("plant", "params") if k in self.info))
         try:
             while not self._stop.is_set():
                 try:
@@ -298,6 +316,9 @@ class Service:
                     deliver, payload = item
                     deliver(payload)
         finally:
+            log.info("%s: stopping at tick %d; %d handler errors, %d decode errors, %d rejected", self.name,
+                     self.last_tick, self.handler_errors, sum(self.decode_errors.values()),
+                     sum(sum(c.values()) for c in self.rejected.values()))
             self.close()
 
     def _next_timeout(self) -> float:
