@@ -12,7 +12,7 @@ BASE_IMAGE ?= biped-base:bookworm
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet -e '.[view,test]'
 	touch $(STAMP)
 
 venv: $(STAMP)

@@ -29,7 +29,7 @@ CHAIN = ("estimation", "analytic", "motion")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--ticks", type=int, default=2000)
+    parser.add_argument("--ticks", type=int, default=2000, help="ticks to time")
     parser.add_argument("--port", type=int, default=7461, help="router port on 127.0.0.1 (a private router)")
 
 

@@ -33,7 +33,7 @@ from services.learning.store import ModelStore
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ticks", type=int, default=3000, help="queries per measurement")
-    parser.add_argument("--samples-per-step", type=int, default=2)
+    parser.add_argument("--samples-per-step", type=int, default=2, help="learner updates per step")
     parser.add_argument("--steps", type=int, default=100_000, help="step updates of the long stream")
 
 

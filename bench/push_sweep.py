@@ -39,10 +39,11 @@ from orchestrator.trial import PushSpec
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--mode", default="analytic", choices=["open_loop", "analytic", "learned", "learned_only"])
+    parser.add_argument("--mode", default="analytic", choices=["open_loop", "analytic", "learned", "learned_only"],
+                        help="controller mode")
     parser.add_argument("--impulses", default="0.5,1,1.5,2,2.5,3,3.5,4,5",
                         help="comma-separated impulses, N s (default %(default)s)")
-    parser.add_argument("--pushes-per-impulse", type=int, default=20)
+    parser.add_argument("--pushes-per-impulse", type=int, default=20, help="pushes (trials) per impulse")
     parser.add_argument("--seed", type=int, default=0, help="first episode seed / push-time seed")
     parser.add_argument("--duration-after", type=float, default=3.0, help="s to survive after the push")
     parser.add_argument("--push-from", type=float, default=6.0, help="push time window start, s (1 s wide)")

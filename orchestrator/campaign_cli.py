@@ -19,7 +19,7 @@ RUNS = Path("runs")  # the default output folders: runs/<campaign name>
 def configure(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
     run = sub.add_parser("run", help="run a campaign file, then write its report")
-    run.add_argument("file", type=Path)
+    run.add_argument("file", type=Path, help="campaign file (TOML), e.g. campaigns/quick.toml")
     run.add_argument("--out", type=Path, help="output folder (default runs/<name>)")
     run.add_argument("--workers", type=int, help="parallel stacks (default: the file's)")
     run.add_argument("--resume", action="store_true", help="continue the campaign stored in --out")
@@ -30,8 +30,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--attach", metavar="R0[,R1...]", type=lambda text: [r.strip() for r in text.split(",") if r.strip()],
                      help="run on the stacks of these robots that are already up (compose, `biped up`, a gateway, "
                           "other hosts), in their own timing, one worker each; default: start local stacks")
+    run.add_argument("--record", metavar="P0[,P1...]", type=_push_indices,
+                     help="record these pushes (indices in the file's plan, 0 = first) of every mode and run as "
+                          "Rerun .rrd files in <out>/recordings (`biped replay` renders them); not with --in-process")
     rep = sub.add_parser("report", help="write the figure(s) and report.md of a campaign folder")
-    rep.add_argument("dir", type=Path)
+    rep.add_argument("dir", type=Path, help="campaign output folder (holds results.sqlite)")
     rep.add_argument("--json", action="store_true",
                      help="also print the summary (per mode J50, falls, walking falls, per-step profile ...) as JSON")
     cmp = sub.add_parser("compare", help="one campaign run on two stacks: fall rates per mode side by side")
@@ -39,12 +42,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
     cmp.add_argument("second", type=Path, help="a folder of the same campaign file (e.g. through the robot gateway)")
     cmp.add_argument("--json", action="store_true", help="print the comparison as JSON")
     val = sub.add_parser("validate", help="check a campaign file, start nothing")
-    val.add_argument("file", type=Path)
+    val.add_argument("file", type=Path, help="campaign file (TOML)")
+
+
+def _push_indices(text: str) -> set[int]:
+    try:
+        out = {int(v) for v in text.split(",") if v.strip()}
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected push indices such as 0,5,12") from None
+    if not out or min(out) < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected push indices >= 0 such as 0,5,12")
+    return out
 
 
 def run_and_report(file: Path, out: Path | None = None, workers: int | None = None, resume: bool = False,
-                   modes: list[str] | None = None, in_process: bool = False, attach: list[str] | None = None) -> int:
-    """`biped campaign run`: check the file and the folder, run the pending pushes, write the report; exit code."""
+                   modes: list[str] | None = None, in_process: bool = False, attach: list[str] | None = None,
+                   record: set[int] | None = None) -> int:
+    """`biped campaign run`: check the file and the folder, run the pending pushes, write the report; exit code.
+    ``record``: push indices to record (orchestrator.campaign_runner.PushRecordings)."""
     try:
         c, file_hash = campaign_file.load(file)
     except campaign_file.CampaignError as exc:
@@ -57,6 +72,21 @@ def run_and_report(file: Path, out: Path | None = None, workers: int | None = No
         print("biped campaign: --attach: give robot names, and neither --in-process nor --workers (one worker "
               "per attached stack)", file=sys.stderr)
         return 2
+    if record:
+        from orchestrator.recording import ViewerMissing, require_rerun
+
+        if in_process:
+            print("biped campaign: --record: recordings are made on the bus; not with --in-process", file=sys.stderr)
+            return 2
+        if max(record) >= c.push.count:
+            print(f"biped campaign: --record: push {max(record)} is beyond the file's {c.push.count} pushes per run",
+                  file=sys.stderr)
+            return 2
+        try:
+            require_rerun()
+        except ViewerMissing as exc:
+            print(f"biped campaign: --record: {exc}", file=sys.stderr)
+            return 2
     unknown = set(modes or ()) - set(c.modes)
     if unknown:
         print(f"biped campaign: --modes: {sorted(unknown)} not in the file's modes {c.modes}", file=sys.stderr)
@@ -83,7 +113,7 @@ def run_and_report(file: Path, out: Path | None = None, workers: int | None = No
             print(f"biped campaign: {exc}", file=sys.stderr)
             return 2
     try:
-        return _run(c, file, file_hash, out, workers, resume, modes, backend, attach)
+        return _run(c, file, file_hash, out, workers, resume, modes, backend, attach, record)
     except ResultStoreError as exc:
         print(f"biped campaign: {exc}", file=sys.stderr)
         return 2
@@ -135,13 +165,13 @@ def reset_learners(out: Path, runs: set[tuple[str, int]]) -> list[Path]:
 
 
 def _run(c: campaign_file.Campaign, file: Path, file_hash: str, out: Path, workers: int | None, resume: bool,
-         modes: list[str] | None, backend: str, attach: list[str] | None) -> int:
+         modes: list[str] | None, backend: str, attach: list[str] | None, record: set[int] | None = None) -> int:
     """run_and_report once the arguments are checked; ResultStoreError on a database fault."""
     from orchestrator.report import write_report
 
     store = ResultStore(out, check=resume)
     try:
-        code = _measure(c, store, file, file_hash, out, workers, resume, modes, backend, attach)
+        code = _measure(c, store, file, file_hash, out, workers, resume, modes, backend, attach, record)
     finally:
         store.close()
     if code:
@@ -157,13 +187,13 @@ def _run(c: campaign_file.Campaign, file: Path, file_hash: str, out: Path, worke
 
 def _measure(c: campaign_file.Campaign, store: ResultStore, file: Path, file_hash: str, out: Path,
              workers: int | None, resume: bool, modes: list[str] | None, backend: str,
-             attach: list[str] | None) -> int:
+             attach: list[str] | None, record: set[int] | None = None) -> int:
     """Check the stored campaign record, discard learning runs cut short, run the pending pushes; exit code.
     ``backend``: 'services', 'in-process' or the attached stacks' description (stored; compared on --resume)."""
     import msgspec
 
     from interfaces import LEARNING_MODES
-    from orchestrator.campaign_runner import CampaignFailed, run_campaign
+    from orchestrator.campaign_runner import CampaignFailed, PushRecordings, run_campaign
     from orchestrator.params import to_builtins
     from orchestrator.results import code_version
 
@@ -187,10 +217,14 @@ def _measure(c: campaign_file.Campaign, store: ResultStore, file: Path, file_has
     n_workers = len(attach) if attach else workers or c.workers
     print(f"campaign {c.name}: {len(pending)} pushes to run ({len(done)} already stored), {n_workers} workers -> {out}",
           flush=True)
+    recordings = PushRecordings(c, record, out / "recordings", dict(
+        command=f"biped campaign run {file}", campaign=c.name, code_version=code_version(), params=params)) \
+        if record else None
     if pending:
         started = time.monotonic()
         try:
-            progress = run_campaign(c, pending, store, out, n_workers, in_process=backend == "in-process", attach=attach)
+            progress = run_campaign(c, pending, store, out, n_workers, in_process=backend == "in-process", attach=attach,
+                                    record=recordings)
         except CampaignFailed as exc:
             print(f"biped campaign: {exc} ({store.counts()[0]} pushes stored in {out}; --resume goes on)",
                   file=sys.stderr)
@@ -198,6 +232,8 @@ def _measure(c: campaign_file.Campaign, store: ResultStore, file: Path, file_has
         minutes = (time.monotonic() - started) / 60
         print(f"{progress.done} pushes in {minutes:.1f} min: {progress.done / minutes:.1f} pushes/min "
               f"with {n_workers} workers ({progress.falls} falls, {progress.invalid} invalid)", flush=True)
+    if recordings is not None and recordings.written:
+        print("recordings: " + " ".join(str(p) for p in sorted(recordings.written)), flush=True)
     return 0
 
 

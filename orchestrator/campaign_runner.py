@@ -187,16 +187,19 @@ def robot_name(c: Campaign, worker: int) -> str:
     return f"{safe}-w{worker}"
 
 
-@dataclasses.dataclass
 class Progress:
-    """The progress line on stderr."""
+    """The campaign's progress bar on stderr (tqdm): pushes done of ``total``, with the falls and invalid pushes
+    so far; ``done``, ``falls`` and ``invalid`` count the pushes stored by this run."""
 
-    total: int
-    done: int = 0
-    falls: int = 0
-    invalid: int = 0
-    started: float = dataclasses.field(default_factory=time.monotonic)
-    lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
+    def __init__(self, total: int) -> None:
+        from tqdm import tqdm
+
+        self.total = total
+        self.done = self.falls = self.invalid = 0
+        self.started = time.monotonic()
+        self.lock = threading.Lock()
+        self.bar = tqdm(total=total, desc="pushes", unit="push", file=sys.stderr, dynamic_ncols=True,
+                        postfix={"falls": 0, "invalid": 0}, disable=None)  # None: shown on a terminal only
 
     def add(self, result: PushResult) -> None:
         with self.lock:
@@ -206,12 +209,54 @@ class Progress:
         if (done, falls, invalid) == (self.done, self.falls, self.invalid):
             return
         self.done, self.falls, self.invalid = done, falls, invalid
-        eta = (time.monotonic() - self.started) / max(done, 1) * (self.total - done)
-        sys.stderr.write(f"\r[{'#' * (30 * done // self.total):<30}] {done}/{self.total} pushes, "
-                         f"{falls} falls, {invalid} invalid, ETA {eta / 60:5.1f} min ")
-        if done == self.total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+        self.bar.set_postfix(falls=falls, invalid=invalid, refresh=False)
+        self.bar.update(done - self.bar.n)
+        if done >= self.total:
+            self.bar.close()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+class PushRecordings:
+    """Recordings (Rerun .rrd, orchestrator.recording) of chosen pushes of a campaign: ``<folder>/<mode>-r<repeat>-
+    p<push>.rrd``, each from when the push is scheduled (``walk.startup`` or ``push.settle`` s ahead, at most
+    ``LEAD_S``) to ``push.window`` + ``TAIL_S`` s after it, or to the end of its trial."""
+
+    LEAD_S = 2.0
+    TAIL_S = 1.0
+
+    def __init__(self, c: Campaign, pushes: set[int], folder: Path, info: dict, written: list[Path] | None = None
+                 ) -> None:
+        self.c, self.pushes, self.folder, self.info = c, pushes, folder, info
+        self.open: list = []  # this worker's recordings under way
+        self.written: list[Path] = [] if written is None else written  # every worker's finished ones
+
+    def for_worker(self) -> "PushRecordings":
+        """The recordings of one worker (its own open ones; the finished ones shared)."""
+        return PushRecordings(self.c, self.pushes, self.folder, self.info, self.written)
+
+    def scheduled(self, session, robot: str, mode: str, repeat: int, episode: int, push_id: int, at_tick: int) -> None:
+        """Start recording the push ``push_id`` of (``mode``, ``repeat``) if it is chosen and not recorded yet."""
+        from orchestrator.recording.bus import FileRecording
+
+        path = self.folder / f"{mode}-r{repeat}-p{push_id}.rrd"
+        if push_id not in self.pushes or path in self.written or any(r.path == path for r in self.open):
+            return
+        ticks = (at_tick - round(self.LEAD_S / 0.01), at_tick + round((self.c.push.window + self.TAIL_S) / 0.01))
+        info = dict(self.info, mode=mode, repeat=repeat, push=push_id, push_tick=at_tick)
+        self.open.append(FileRecording(session, robot, path, info, ticks=ticks, episode=episode))
+
+    def poll(self, tick: int | None = None) -> None:
+        """Close the recordings whose span ended before ``tick`` (all of them when None: the trial ended)."""
+        for rec in list(self.open):
+            if tick is None or tick > rec.bus.ticks[1]:
+                rec.close()
+                self.open.remove(rec)
+                if rec.bus.recorder.ticks:
+                    self.written.append(rec.path)
+                else:
+                    rec.path.unlink(missing_ok=True)
 
 
 class BusBackend:
@@ -224,7 +269,10 @@ class BusBackend:
         self.config = config
         self.robot = config.robot
         self.episode = 0  # the current episode of the stack's plant
+        self.repeat = 0  # the learning run the stack serves (set by ``prepare``)
+        self.mode = ""
         self.start_failures = 0
+        self.recordings: PushRecordings | None = None
         self._open(generation)
 
     def _open(self, generation: int) -> None:
@@ -262,6 +310,9 @@ class BusBackend:
         self.last_event = ("nothing since the stack started", time.monotonic())
 
     def new_trial(self, mode: str, step_size: float, seed: int) -> int:
+        if self.recordings is not None:
+            self.recordings.poll()
+        self.mode = mode
         self.link.command(mode, (step_size, 0.0, 0.0), learning=True)
         self.link.reset(seed)
         self.episode += 1
@@ -273,10 +324,14 @@ class BusBackend:
 
     def push(self, push_id: int, at_tick: int, impulse: float, direction: tuple[float, float], duration: float) -> None:
         self.link.push(at_tick, impulse, direction, duration, push_id=push_id)
+        if self.recordings is not None:
+            self.recordings.scheduled(self.session, self.robot, self.mode, self.repeat, self.episode, push_id, at_tick)
 
     def next_event(self) -> GroundTruth | FallEvent | PushApplied:
         while True:
             ev = self._event()
+            if self.recordings is not None and isinstance(ev, GroundTruth):
+                self.recordings.poll(ev.tick)
             if isinstance(ev, SafetyEvent) and ev.episode == self.episode and ev.kind in HOLDS_THAT_ARE_NO_FALL:
                 raise StackFailure(f"the robot gateway held the robot: {ev.kind} ({ev.detail})")
             if isinstance(ev, (GroundTruth, FallEvent, PushApplied)) and ev.episode == self.episode:
@@ -315,6 +370,8 @@ class BusBackend:
 
     def close(self) -> None:
         self.abort()
+        if self.recordings is not None:
+            self.recordings.poll()
         self._close_session()
 
 
@@ -335,6 +392,7 @@ class ServiceBackend(BusBackend):
         """(Re)start the stack unless the running one serves this mode and learning run (and the router, if it
         died); StackFailure if the stack does not come up."""
         services = mode_services(mode)
+        self.repeat = repeat
         env = {**self.params_env, "BIPED_SEED": str(self.c.seed),
                "BIPED_LEARNING_DIR": str(self.models_dir / f"{mode}-r{repeat}")}
         generation = self.router.ensure() if self.router is not None else self.generation
@@ -385,6 +443,7 @@ class AttachedBackend(BusBackend):
 
     def prepare(self, mode: str, repeat: int) -> None:
         services = mode_services(mode)
+        self.repeat = repeat
         if self.ready and services == self.services and self._failure() is None:
             return
         self.services, self.ready = services, False
@@ -412,25 +471,33 @@ class AttachedBackend(BusBackend):
 
 def run_campaign(c: Campaign, pending: list[PlannedPush], store: ResultStore, out_dir: Path, workers: int,
                  config: RuntimeConfig | None = None, in_process: bool = False,
-                 attach: list[str] | None = None) -> Progress:
+                 attach: list[str] | None = None, record: PushRecordings | None = None) -> Progress:
     """Run ``pending`` pushes with ``workers`` parallel stacks (or on the running stacks of the ``attach`` robots,
-    one worker each); rows go to ``store`` as they are measured."""
+    one worker each); rows go to ``store`` as they are measured; ``record`` records chosen pushes (bus stacks)."""
     work = blocks(pending, len(attach) if attach else workers)
     progress = Progress(total=len(pending))
     config = config or RuntimeConfig.from_env()
-    if in_process:
-        _run_in_processes(c, work, store, workers, progress)
-    elif attach:
-        _run_on_threads(c, work, store, len(attach), progress,
-                        lambda i: AttachedBackend(c, dataclasses.replace(config, robot=attach[i])))
-    else:
-        router = RouterKeeper(config, out_dir / "logs")
-        try:
-            _run_on_threads(c, work, store, workers, progress,
-                            lambda i: ServiceBackend(i, c, config, out_dir / "logs", out_dir / "models", router),
-                            router.ensure)
-        finally:
-            router.stop()
+
+    def recording(backend: BusBackend) -> BusBackend:
+        backend.recordings = record.for_worker() if record is not None else None
+        return backend
+
+    try:
+        if in_process:
+            _run_in_processes(c, work, store, workers, progress)
+        elif attach:
+            _run_on_threads(c, work, store, len(attach), progress,
+                            lambda i: recording(AttachedBackend(c, dataclasses.replace(config, robot=attach[i]))))
+        else:
+            router = RouterKeeper(config, out_dir / "logs")
+            try:
+                _run_on_threads(c, work, store, workers, progress,
+                                lambda i: recording(ServiceBackend(i, c, config, out_dir / "logs", out_dir / "models",
+                                                                   router)), router.ensure)
+            finally:
+                router.stop()
+    finally:
+        progress.close()
     return progress
 
 

@@ -58,6 +58,19 @@ def add_lazy_subcommands(sub: argparse._SubParsersAction, table: dict[str, tuple
     return parsers
 
 
+def show_defaults(parser: argparse.ArgumentParser) -> None:
+    """Append its default to the help of every option of ``parser`` (and of its sub-commands) that has one and
+    does not say it already."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                show_defaults(sub)
+        elif (action.option_strings and action.help and action.help != argparse.SUPPRESS
+              and action.default not in (None, False, [], argparse.SUPPRESS)
+              and not isinstance(action, argparse._StoreConstAction) and "default" not in action.help):
+            action.help += " (default %(default)s)"
+
+
 def print_result(result: dict, as_json: bool) -> None:
     """A command's result: one JSON object, or ``key: value`` lines."""
     if as_json:
@@ -71,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="biped", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     add_lazy_subcommands(sub, COMMANDS, "_module")
+    show_defaults(parser)
     return parser
 
 

@@ -217,14 +217,14 @@ def start_recording(session, robot: str, path: Path, info: dict):
 
 
 class progress_of:
-    """A progress bar of ``total`` s of plant time on stderr (tqdm; silent when stderr is not a terminal);
+    """A progress bar of ``total`` s of plant time on stderr (tqdm; shown on a terminal only);
     call it with the plant time reached (s)."""
 
     def __init__(self, total: float, what: str) -> None:
         from tqdm import tqdm
 
         self.bar = tqdm(total=round(total, 2), desc=what, unit="s plant", leave=False,
-                        disable=not sys.stderr.isatty(), bar_format="{desc}: {bar} {n:.1f}/{total:.1f} s plant {elapsed}")
+                        disable=None, bar_format="{desc}: {bar} {n:.1f}/{total:.1f} s plant {elapsed}")
         self.shown = 0.0
 
     def __call__(self, t: float) -> None:

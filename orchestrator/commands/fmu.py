@@ -45,7 +45,7 @@ def _configure_cosim(sub) -> None:
     p.add_argument("--duration", type=float, default=d.duration, help=f"s of walking from reset (default {d.duration:g})")
     p.add_argument("--push", type=PushSpec.parse, default=None, metavar="J@T",
                    help="push of J N s from behind at T s (J@T:DX,DY for a direction; default none)")
-    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--seed", type=int, default=d.seed, help="seed of the simulated plant's noise")
     p.add_argument("--input", choices=INPUTS, default=d.input,
                    help="point whose horizontal acceleration drives the cart (default support)")
     p.add_argument("--l", type=float, default=d.l, help=f"FMU pendulum length, m (default {d.l:g})")

@@ -26,7 +26,8 @@ from services.runtime.security import CredentialsError, one_line
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("name", choices=sorted(SERVICES), help="service to run")
     parser.add_argument("--robot", default=None, help="robot namespace (default BIPED_ROBOT or r0)")
-    parser.add_argument("--timing", choices=("lockstep", "realtime"), default=None)
+    parser.add_argument("--timing", choices=("lockstep", "realtime"), default=None,
+                        help="lockstep (the plant waits for each tick's targets) or realtime (default BIPED_TIMING or lockstep)")
 
 
 def main(args: argparse.Namespace) -> int:

@@ -26,7 +26,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default=None, help="robot namespace (default BIPED_ROBOT or r0)")
     parser.add_argument("--plant", choices=sorted(PLANTS), default="sim", help="which plant: the simulation or the real-robot gateway")
     parser.add_argument("--services", nargs="+", choices=sorted(SERVICES), help="services to start (default: all available)")
-    parser.add_argument("--timing", choices=("lockstep", "realtime"), default=None)
+    parser.add_argument("--timing", choices=("lockstep", "realtime"), default=None,
+                        help="lockstep (the plant waits for each tick's targets) or realtime (default BIPED_TIMING or lockstep)")
     parser.add_argument("--run-dir", default=None, help="logs and pid files (default BIPED_RUN_DIR or runs/local)")
     parser.add_argument("--secure", action="store_true", help="authenticated bus with per-role ACL (per-stack credentials)")
     parser.add_argument("--credentials", metavar="FILE", help="credentials file to use (implies --secure)")

@@ -143,9 +143,8 @@ class Panel:
             artist.set_data(*(self._project(np.array(p), origin).T if p else ([], [])))
         shown = [row for start, row in self.pushes if start <= tick < start + round(PUSH_SHOWN_S / 0.01)]
         if shown:
-            start, end = np.array(shown[-1]["Arrows3D:origins"][0]), np.add(shown[-1]["Arrows3D:origins"][0],
-                                                                             shown[-1]["Arrows3D:vectors"][0])
-            a = self._project(np.array([start, end]), origin)
+            end = self.centres[i, 0]  # the arrow points at the trunk where it is now
+            a = self._project(np.array([end - np.asarray(shown[-1]["Arrows3D:vectors"][0]), end]), origin)
             self.arrow.set_positions(tuple(a[0]), tuple(a[1]))
             self.arrow.set_visible(True)
             self.arrow_label.set_position(a[0] + [-0.02, 0.03])
@@ -198,7 +197,13 @@ def render(recordings: list[Path], out: Path, fps: float = 25.0, width: int = 48
     fig.subplots_adjust(left=0.01, right=0.99, bottom=0.01, top=0.93, wspace=0.02)
     for panel, ax in zip(panels, axes):
         panel.setup(ax)
-    axes[0].legend(loc="upper left", fontsize=8, frameon=False)
+    from matplotlib.lines import Line2D
+
+    proxies = [Line2D([], [], color="0.45", lw=1.0, label="footprints"),
+               Line2D([], [], color="tab:purple", lw=1.2, ls="--", label="planned step"),
+               Line2D([], [], color="tab:green", lw=1.8, label="support polygon")]
+    handles, _ = axes[0].get_legend_handles_labels()
+    axes[0].legend(handles=handles + proxies, loc="lower right", fontsize=7, framealpha=0.85)
     duration = max(p.duration for p in panels)
     end = duration if end is None else min(end, duration)
     if not 0.0 <= start < end:

@@ -35,23 +35,36 @@ def _figure(size: tuple[float, float]) -> Figure:
 
 def fall_probability(path: Path, title: str, curves: dict[str, FallCurve], fits: dict[str, LogisticFit],
                      colours: dict[str, str]) -> None:
-    """Fig. 4: binned fall rates with Wilson intervals, the logistic fit and J50 with its interval, per mode."""
+    """Fig. 4: binned fall rates with Wilson intervals, the logistic fit and J50 with its interval, per mode.
+    The x axis spans the tested impulses; a J50 outside them is drawn as an arrow at the range's edge, not as
+    a point (the legend gives the bound)."""
     fig = _figure((7.5, 4.8))
     ax = fig.subplots()
-    for mode, c in curves.items():
+    tested = [(f.j_min, f.j_max) for f in fits.values() if f.n and np.isfinite(f.j_min)]
+    lo_all, hi_all = (min(t[0] for t in tested), max(t[1] for t in tested)) if tested else (np.nan, np.nan)
+    span = max(hi_all - lo_all, 1e-3) if tested else 1.0
+    for k, (mode, c) in enumerate(curves.items()):
         f, col = fits[mode], colours[mode]
         ok = c.n > 0
         yerr = np.clip(np.vstack([c.p[ok] - c.ci_lo[ok], c.ci_hi[ok] - c.p[ok]]), 0.0, None)
-        ax.errorbar(c.centre[ok], c.p[ok], yerr=yerr, fmt="o", color=col, capsize=3, ms=5,
+        dodge = (k - (len(curves) - 1) / 2) * 0.012 * span  # the modes' bins side by side, not on top
+        ax.errorbar(c.centre[ok] + dodge, c.p[ok], yerr=yerr, fmt="o", color=col, capsize=3, ms=5,
                     label=f"{mode}: J50 {f.label()}")
         if np.isfinite(f.a):
             jj = np.linspace(f.j_min, f.j_max, 200)
             ax.plot(jj, expit(f.a + f.b * jj), "-", color=col, lw=1.5)
-        if f.j50 is not None:
+        if f.j50 is not None and f.note != "extrapolated":
             lo, hi = f.j50_ci
             ax.errorbar([f.j50], [0.5], xerr=[[f.j50 - lo], [hi - f.j50]], fmt="D", color=col,
                         ms=7, capsize=5, elinewidth=2.5)
+        elif f.note in ("extrapolated", "> max tested", "< min tested") and c.n.sum():
+            beyond = f.note == "> max tested" or (f.j50 is not None and f.j50 > f.j_max)
+            edge = f.j_max if beyond else f.j_min
+            ax.annotate("", xy=(edge + (0.04 if beyond else -0.04) * span, 0.5), xytext=(edge, 0.5),
+                        arrowprops=dict(arrowstyle="-|>", color=col, lw=2.0))
     ax.axhline(0.5, color="0.7", lw=0.8, ls=":")
+    if np.isfinite(lo_all):
+        ax.set_xlim(lo_all - 0.06 * span, hi_all + 0.06 * span)
     ax.set_xlabel("push impulse J (N·s)")
     ax.set_ylabel("probability to fall")
     ax.set_ylim(-0.03, 1.03)

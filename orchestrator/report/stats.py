@@ -26,9 +26,13 @@ def wilson_interval(falls: int, n: int) -> tuple[float, float]:
     return float(ci.low), float(ci.high)
 
 
+PER_BIN = 12  # pushes (all modes together) an equal-width bin holds at least, on average
+
+
 def choose_bins(impulses) -> np.ndarray:
     """Bin edges (N·s) over the tested impulses: one bin per distinct impulse if there are at most 12 and
-    each was tested twice on average, otherwise 10 equal-width bins (fewer if a bin would hold < 3 pushes)."""
+    each was tested twice on average, otherwise 10 equal-width bins (fewer if a bin would hold < ``PER_BIN``
+    pushes: a small campaign's bins stay readable, its intervals not all 0..1)."""
     all_j = np.asarray(impulses, dtype=float)
     j = np.unique(all_j)
     if j.size == 0:
@@ -38,7 +42,7 @@ def choose_bins(impulses) -> np.ndarray:
     if j.size <= MAX_UNIQUE_BINS and all_j.size >= 2 * j.size:
         mid = (j[1:] + j[:-1]) / 2
         return np.concatenate([[j[0] - (mid[0] - j[0])], mid, [j[-1] + (j[-1] - mid[-1])]])
-    n_bins = int(np.clip(all_j.size // 3, 2, EQUAL_WIDTH_BINS))
+    n_bins = int(np.clip(all_j.size // PER_BIN, 2, EQUAL_WIDTH_BINS))
     return np.linspace(j[0], j[-1], n_bins + 1)
 
 
@@ -107,16 +111,19 @@ class LogisticFit:
     note: str
 
     def label(self) -> str:
-        """J50 and its interval as text, e.g. '1.02 [0.95, 1.09] N·s'."""
+        """J50 and its interval as text, e.g. '1.02 [0.95, 1.09] N·s'; a J50 outside the tested impulses only
+        as the bound it passes ('> 4.00 N·s (beyond the tested range)')."""
         if self.j50 is None:
             if self.note == "> max tested":
                 return f"> {self.j_max:.2f} N·s (max tested)"
             if self.note == "< min tested":
                 return f"< {self.j_min:.2f} N·s (min tested)"
             return f"n/a ({self.note})"
+        if self.note == "extrapolated":  # the fit's J50 and interval say nothing the data hold
+            return (f"> {self.j_max:.2f} N·s (beyond the tested range)" if self.j50 > self.j_max
+                    else f"< {self.j_min:.2f} N·s (below the tested range)")
         lo, hi = self.j50_ci
-        text = f"{self.j50:.2f} [{lo:.2f}, {hi:.2f}] N·s"
-        return f"{text} (extrapolated)" if self.note == "extrapolated" else text
+        return f"{self.j50:.2f} [{lo:.2f}, {hi:.2f}] N·s"
 
 
 def _firth_objective(beta: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:

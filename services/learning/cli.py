@@ -15,15 +15,15 @@ from services.learning.store import ModelStore, ModelStoreError
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", default="r0")
+    parser.add_argument("--robot", default="r0", help="robot whose models")
     parser.add_argument("--dir", type=Path, help="model folder (default BIPED_LEARNING_DIR/<robot>)")
     sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
     sub.add_parser("reset", help="forget everything learned (the next start learns from zero)")
     sub.add_parser("show", help="print the current version's counts and parameters")
     exp = sub.add_parser("export", help="copy the current version to a folder")
-    exp.add_argument("dest", type=Path)
+    exp.add_argument("dest", type=Path, help="folder to export to")
     imp = sub.add_parser("import", help="make a previously exported folder the current version")
-    imp.add_argument("src", type=Path)
+    imp.add_argument("src", type=Path, help="folder exported before")
 
 
 def main(args: argparse.Namespace) -> int:

@@ -1,0 +1,149 @@
+"""Recordings (orchestrator.recording): a real trial's .rrd read back with Rerun's own reader, its replay
+rendered to GIF and MP4, a live view of a running stack, a campaign's recorded push, and the one-line errors."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from orchestrator.recording.reader import read_recording, robot_frames
+from orchestrator.recording.render import render
+from orchestrator.trial import PushSpec, run_trial
+
+REPO = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.integration
+
+#: the entities every recording of a stack with estimation, analytic and learning holds
+ENTITIES = {"world/robot", "world/com", "world/capture_point", "world/support_polygon", "world/footsteps/actual",
+            "world/footsteps/planned", "world/push", "plots/trunk/pitch_deg", "plots/trunk/roll_deg",
+            "plots/step_error/sagittal_cm", "plots/learned/d_step_x_cm", "plots/timing/time_remaining_s", "events"}
+
+
+def biped(*argv: str, env: dict | None = None, timeout: float = 120.0, cwd: Path = REPO) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *argv], capture_output=True, text=True,
+                          timeout=timeout, env=env, cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def trial_recording(tmp_path_factory, private_config):
+    """A 3 s learned-mode trial with a push at 2.2 s, recorded; and the same trial's result unrecorded."""
+    folder = tmp_path_factory.mktemp("rec")
+    path = folder / "trial.rrd"
+    push = [PushSpec(1.5, 2.2)]
+    recorded = run_trial("learned", duration=3.0, seed=2, pushes=push, config=private_config("rec1"),
+                         run_dir=folder / "a", record=path)
+    plain = run_trial("learned", duration=3.0, seed=2, pushes=push, config=private_config("rec2"), run_dir=folder / "b")
+    return path, recorded, plain
+
+
+def test_a_trial_recording_holds_the_robot_its_footsteps_the_push_and_the_time_series(trial_recording):
+    path, recorded, plain = trial_recording
+    assert recorded["recording"] == str(path)
+    assert recorded["trajectory_hash"] == plain["trajectory_hash"], "recording changed what the stack did"
+    entities = read_recording(path)
+    assert ENTITIES <= set(entities), sorted(ENTITIES - set(entities))
+    ticks, times, centres, quats = robot_frames(entities)
+    span = times[-1] - times[0]
+    assert 2.9 <= span <= 3.05, span  # the whole trial, ticks of 10 ms
+    assert len(ticks) >= 295 and np.all(np.diff(ticks) >= 1)
+    assert centres.shape[1:] == (16, 3) and np.isfinite(centres).all()
+    np.testing.assert_allclose(np.linalg.norm(quats, axis=2), 1.0, atol=1e-5)
+    # the robot stands on the floor: its lowest box corner is within a few mm of z = 0 at the start
+    assert -0.01 < centres[0, :, 2].min() < 0.1
+    push = entities["world/push"]
+    shown = [(t, r) for t, r in zip(push.ticks, push.rows) if r]
+    assert len(shown) == 1 and shown[0][0] - ticks[0] in range(218, 223), shown
+    assert shown[0][1]["Arrows3D:vectors"][0][0] == pytest.approx(0.15, abs=1e-6)  # 1.5 N s along +x, 0.1 m per N s
+    events = [s for r in entities["events"].rows if r for s in r["TextLog:text"]]
+    assert any(e.startswith("push 0: 1.50 N·s") for e in events), events
+    steps = entities["plots/step_error/sagittal_cm"]
+    assert len(steps.ticks) == recorded["estimated_steps"] >= 1
+    info = entities["info"].static["TextDocument:text"][0]
+    assert f"**code_version**: {recorded['code_version']}" in info and "**mode**: learned" in info
+
+
+def test_a_replay_has_the_expected_frames_and_size_and_the_robot_moves(trial_recording, tmp_path):
+    path, *_ = trial_recording
+    gif = render([path, path], tmp_path / "r.gif", fps=10, width=240)
+    expected = len(np.arange(0.0, gif["plant_s"][1] + 1e-9, 0.1))
+    assert gif["frames"] == expected and 29 <= expected <= 31
+    with Image.open(gif["out"]) as im:
+        assert im.size == (480, round(240 * 0.95)) and im.n_frames == expected
+        frames = []
+        for k in (0, expected - 1):
+            im.seek(k)
+            frames.append(np.asarray(im.convert("RGB"), dtype=int))
+    moved = np.abs(frames[0] - frames[1]).sum(axis=2) > 60
+    assert moved[:, :240].mean() > 0.002, "the robot's pixels did not move"
+    mp4 = render([path], tmp_path / "r.mp4", fps=10, width=240, start=1.0, end=2.0)
+    import imageio_ffmpeg
+
+    reader = imageio_ffmpeg.read_frames(mp4["out"])
+    meta = next(reader)
+    assert tuple(meta["size"]) == (240, 228) and sum(1 for _ in reader) == mp4["frames"] == 11
+
+
+def test_replay_errors_are_one_line(tmp_path, trial_recording):
+    garbage = tmp_path / "g.rrd"
+    garbage.write_bytes(b"not a recording")
+    for argv, needle in ((["replay", str(tmp_path / "none.rrd"), "--out", str(tmp_path / "x.gif")], "no such file"),
+                         (["replay", str(garbage), "--out", str(tmp_path / "x.gif")], "not a readable Rerun recording"),
+                         (["replay", str(trial_recording[0]), "--out", str(tmp_path / "x.avi")], ".gif or .mp4")):
+        r = biped(*argv)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and needle in r.stderr, r.stderr
+
+
+def test_view_follows_a_running_stack_and_saves_it(bus, tmp_path):
+    config, env, spawn = bus
+    env = {**env, "BIPED_MODE": "analytic", "BIPED_TIMING": "realtime"}
+    r = biped("up", "--robot", config.robot, "--timing", "realtime", env=env)
+    assert r.returncode == 0, r.stderr
+    try:
+        out = tmp_path / "live.rrd"
+        r = biped("view", "--robot", config.robot, "--save", str(out), "--duration", "3", env=env)
+        assert r.returncode == 0, r.stderr
+    finally:
+        biped("down", env=env)
+    ticks, times, centres, _ = robot_frames(read_recording(out))
+    assert len(ticks) >= 150 and 1.5 <= times[-1] - times[0] <= 3.1 and np.isfinite(centres).all()
+
+
+def test_view_errors_are_one_line(tmp_path):
+    env = {**os.environ, "BIPED_ZENOH_CONNECT": "tcp/127.0.0.1:1"}
+    env.pop("DISPLAY", None)
+    env.pop("WAYLAND_DISPLAY", None)
+    for argv, needle in ((["view", "--save", str(tmp_path / "v.rrd")], "no router on tcp/127.0.0.1:1"),
+                         (["view"], "no display"),
+                         (["view", "--save", str(tmp_path / "v.rrd"), "--duration", "0"], "--duration")):
+        r = biped(*argv, env=env)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and needle in r.stderr, (argv, r.stderr)
+
+
+def test_a_campaign_records_the_chosen_pushes(tiny_campaign, tmp_path):
+    file = tiny_campaign(modes=["analytic"], push={"count": 2})
+    out = tmp_path / "out"
+    started = time.monotonic()
+    r = biped("campaign", "run", str(file), "--out", str(out), "--record", "1", timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert f"recordings: {out / 'recordings' / 'analytic-r0-p1.rrd'}" in r.stdout, r.stdout
+    assert sorted(p.name for p in (out / "recordings").iterdir()) == ["analytic-r0-p1.rrd"]
+    entities = read_recording(out / "recordings" / "analytic-r0-p1.rrd")
+    pushes = [(t, row) for t, row in zip(entities["world/push"].ticks, entities["world/push"].rows) if row]
+    assert len(pushes) == 1 and pushes[0][1]["Arrows3D:labels"] == ["5.00 N·s"]  # push 1 of values [0.5, 5.0]
+    ticks, *_ = robot_frames(entities)
+    push_tick = pushes[0][0]
+    assert ticks[0] <= push_tick - 150 and ticks[-1] <= push_tick + 250, (ticks[0], push_tick, ticks[-1])
+    info = entities["info"].static["TextDocument:text"][0]
+    assert "**push**: 1" in info and "**campaign**: t" in info
+    print(f"\ncampaign with a recorded push: {time.monotonic() - started:.1f} s")
+    bad = biped("campaign", "run", str(file), "--out", str(tmp_path / "o2"), "--record", "2")
+    assert bad.returncode == 2 and "beyond the file's 2 pushes" in bad.stderr
+    bad = biped("campaign", "run", str(file), "--out", str(tmp_path / "o3"), "--record", "0", "--in-process")
+    assert bad.returncode == 2 and "not with --in-process" in bad.stderr
