@@ -275,4 +275,5 @@ def main(args: argparse.Namespace) -> int:
             return 2
         print(json.dumps(comparison) if args.json else format_comparison(comparison))
         return 0
-    return run_and_report(args.file, args.out, args.workers, args.resume, args.modes, args.in_process, args.attach)
+    return run_and_report(args.file, args.out, args.workers, args.resume, args.modes, args.in_process, args.attach,
+                          args.record)

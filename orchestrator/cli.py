@@ -80,8 +80,15 @@ def print_result(result: dict, as_json: bool) -> None:
             print(f"{key}: {value}")
 
 
+class OneLineErrors(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line (what, where, and where to read more), exit code 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="biped", description=__doc__.splitlines()[0])
+    parser = OneLineErrors(prog="biped", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     add_lazy_subcommands(sub, COMMANDS, "_module")
     show_defaults(parser)

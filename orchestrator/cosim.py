@@ -270,6 +270,12 @@ def _per_step(meas: np.ndarray, model: np.ndarray, hold: np.ndarray) -> dict:
             "change_corr": _corr(model - hold, meas - hold)}
 
 
+#: why the free-running RMSE is large by design, printed with it
+FREE_RUNNING_NOTE = ("free-running: initialised once, an inverted pendulum amplifies any difference by exp(omega t), "
+                     "so it diverges within about a second and its RMSE measures nothing; compare the anchored and "
+                     "step-end figures")
+
+
 def summarize(series: Series, cfg: CosimConfig) -> dict:
     """The numbers of the report (see the module docstring) from the samples."""
     t = np.array(series.t)
@@ -282,6 +288,7 @@ def summarize(series: Series, cfg: CosimConfig) -> dict:
     report = _compare(free, meas, window)
     off = np.flatnonzero(np.abs(free - meas) > DIVERGED_RAD)
     report["diverged_after_s"] = round(float(t[off[0]] - t[0]), 3) if off.size else None
+    report["free_running_note"] = FREE_RUNNING_NOTE
     report["anchored"] = _compare(anchored, meas, window)
     steps = np.array(series.step_end).reshape(-1, 4)
     t_e, th_e, model_e, hold_e = steps.T

@@ -213,7 +213,7 @@ def start_recording(session, robot: str, path: Path, info: dict):
     """A FileRecording of the robot's bus to ``path`` (orchestrator.recording)."""
     from orchestrator.recording.bus import FileRecording
 
-    return FileRecording(session, robot, path, info)
+    return FileRecording(session, robot, path, info, episode=1)  # the trial's episode (its Reset starts it)
 
 
 class progress_of:

@@ -320,3 +320,4 @@ def test_cli_build_and_check(tmp_path, monkeypatch, capsys):
     assert cli.main(parser.parse_args(["check", "--json", "--no-build"])) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["ok"] and report["validate_messages"] == 0 and report["c_host"] == "ok"
+    assert report["rebuilt"] is False and report["up_to_date"] is True  # built just before: not "built": false

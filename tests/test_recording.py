@@ -75,7 +75,7 @@ def test_a_replay_has_the_expected_frames_and_size_and_the_robot_moves(trial_rec
     expected = len(np.arange(0.0, gif["plant_s"][1] + 1e-9, 0.1))
     assert gif["frames"] == expected and 29 <= expected <= 31
     with Image.open(gif["out"]) as im:
-        assert im.size == (480, round(240 * 0.95)) and im.n_frames == expected
+        assert im.size == (gif["width"], gif["height"]) == (480, 224) and im.n_frames == expected
         frames = []
         for k in (0, expected - 1):
             im.seek(k)
@@ -87,7 +87,8 @@ def test_a_replay_has_the_expected_frames_and_size_and_the_robot_moves(trial_rec
 
     reader = imageio_ffmpeg.read_frames(mp4["out"])
     meta = next(reader)
-    assert tuple(meta["size"]) == (240, 228) and sum(1 for _ in reader) == mp4["frames"] == 11
+    assert tuple(meta["size"]) == (mp4["width"], mp4["height"]) == (240, 224)
+    assert sum(1 for _ in reader) == mp4["frames"] == 11
 
 
 def test_replay_errors_are_one_line(tmp_path, trial_recording):

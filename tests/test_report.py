@@ -220,3 +220,30 @@ def test_compare_two_runs_of_one_campaign(tmp_path):
     other = _store(tmp_path / "e", lambda i: False, file_hash="ef" * 32)
     with pytest.raises(CompareError, match="different campaigns"):
         compare_campaigns(first, other)
+
+
+def test_a_j50_beyond_the_tested_range_is_a_bound_in_the_figure_and_the_report(tmp_path):
+    """quick.toml's old range (0.25-4 N·s) left analytic's J50 far outside it: its extrapolated interval was
+    drawn and the x axis ran from -40 to 60 N·s. Now the axis spans the tested impulses and the J50 is a bound."""
+    from matplotlib.lines import Line2D
+
+    from orchestrator.report import figures
+
+    rng = np.random.default_rng(5)
+    j = rng.uniform(0.25, 4.0, 60)
+    modes = {"open_loop": j > 1.4, "analytic": rng.random(60) < 0.25 * j / 4.0}  # analytic: 6 falls, rare
+    fits = {m: fit_logistic(j, fell) for m, fell in modes.items()}
+    assert fits["analytic"].note == "extrapolated" and fits["analytic"].j50 > 4.0
+    assert fits["analytic"].label() == f"> {j.max():.2f} N·s (beyond the tested range)"
+    curves = {m: fall_curve(j, fell, choose_bins(j)) for m, fell in modes.items()}
+    fig = figures.fall_probability(tmp_path / "f.png", "t", curves, fits, figures.mode_colours(list(modes)))
+    ax = fig.axes[0]
+    lo, hi = ax.get_xlim()
+    margin = 0.1 * (j.max() - j.min())
+    assert j.min() - margin <= lo < j.min() and j.max() < hi <= j.max() + margin, (lo, hi)
+    xs = np.concatenate([np.asarray(line.get_xdata(), float) for line in ax.get_lines()
+                         if isinstance(line, Line2D) and line.get_transform() == ax.transData])  # not axhline
+    assert np.all((xs >= lo) & (xs <= hi)), "something is drawn outside the tested range"
+    diamonds = [line for line in ax.get_lines() if line.get_marker() == "D"]
+    assert len(diamonds) == 1  # open loop's J50 only; analytic's is an arrow at the range's edge
+    assert [t.get_text() for t in ax.get_legend().get_texts()][1] == f"analytic: J50 {fits['analytic'].label()}"

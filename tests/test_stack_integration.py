@@ -16,6 +16,7 @@ def test_open_loop_trial_walks_10s_without_falling(tmp_path, private_config):
     r = run_trial("open_loop", duration=10.0, seed=3, config=private_config("t1"), run_dir=tmp_path)
     assert not r["fell"], r
     assert r["sim_time"] >= 10.0 and r["steps"] >= 10  # stepping after the 5 s start-up, ~2.2 steps/s
+    assert r["estimated_steps"] is None  # open loop runs no estimator: not "0 steps estimated"
     assert r["foot_clearance_m"] >= 0.02
 
 

@@ -89,7 +89,7 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _print_summary(report: dict) -> None:
-    print(f"FMU                 {report['fmu']}{' (rebuilt)' if report['built'] else ''}")
+    print(f"FMU                 {report['fmu']} ({'rebuilt from its sources' if report['rebuilt'] else 'up to date'})")
     print(f"validate messages   {report['validate_messages']}")
     for line in report.get("validate_problems", []):
         print(f"  - {line}")
@@ -111,6 +111,7 @@ def _print_cosim(r: dict) -> None:
     print(f"input {r['input']}, l = {r['l']:g} m, d = {r['d']:g} N m s/rad, {r['duration']:g} s, push {r['push']}")
     print(f"free-running   RMSE {deg(r['rmse_deg'])} deg  after push {deg(r['rmse_after_push_deg'])} deg  "
           f"corr {r['corr']}  diverged after {r['diverged_after_s']} s")
+    print(f"               ({r['free_running_note']})")
     print(f"anchored       RMSE {deg(a['rmse_deg'])} deg  after push {deg(a['rmse_after_push_deg'])} deg  corr {a['corr']}")
     print(f"step end ({s['n']:2d})  model {deg(s['rmse_deg'])} deg  hold {deg(s['hold_rmse_deg'])} deg")
     if "after_push" in s:

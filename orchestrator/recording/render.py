@@ -190,7 +190,8 @@ def render(recordings: list[Path], out: Path, fps: float = 25.0, width: int = 48
         raise RecordingError(f"{out}: the output must end in {' or '.join(SUPPORTED)}")
     panels = [Panel(p, camera) for p in recordings]
     dpi = 100
-    height = int(round(width * 0.95))
+    width = 8 * max(8, round(width / 8))  # video codecs want sizes in multiples of 8 px
+    height = 8 * round(width * 0.95 / 8)
     fig = Figure(figsize=(width * len(panels) / dpi, height / dpi), dpi=dpi)
     canvas = FigureCanvasAgg(fig)
     axes = fig.subplots(1, len(panels), squeeze=False)[0]

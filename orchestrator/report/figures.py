@@ -34,7 +34,7 @@ def _figure(size: tuple[float, float]) -> Figure:
 
 
 def fall_probability(path: Path, title: str, curves: dict[str, FallCurve], fits: dict[str, LogisticFit],
-                     colours: dict[str, str]) -> None:
+                     colours: dict[str, str]) -> Figure:
     """Fig. 4: binned fall rates with Wilson intervals, the logistic fit and J50 with its interval, per mode.
     The x axis spans the tested impulses; a J50 outside them is drawn as an arrow at the range's edge, not as
     a point (the legend gives the bound)."""
@@ -74,6 +74,7 @@ def fall_probability(path: Path, title: str, curves: dict[str, FallCurve], fits:
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
+    return fig
 
 
 def after_push(path: Path, title: str, profiles: dict[str, StepProfile], colours: dict[str, str]) -> None:

@@ -357,6 +357,6 @@ def ensure_built(out: str | os.PathLike = DEFAULT_OUT) -> tuple[Path, bool]:
 
 
 __all__ = [
-    "DEFAULT_OUT", "MODEL_IDENTIFIER", "VARIABLES", "build_fmu", "ensure_built", "model_description_xml",
+    "DEFAULT_OUT", "MODEL_IDENTIFIER", "VARIABLES", "build_fmu", "ensure_built", "is_up_to_date", "model_description_xml",
     "build_description_xml", "parse_header", "compile_shared", "fmi2_include_dir",
 ]

@@ -315,7 +315,9 @@ def run_checks(fmu: str | os.PathLike = fmu_build.DEFAULT_OUT, build: bool = Tru
     if build:
         fmu, rebuilt = fmu_build.ensure_built(fmu)
     problems = validate_fmu(str(fmu))
-    report: dict = {"fmu": str(fmu), "built": rebuilt, "validate_messages": len(problems)}
+    # rebuilt: this check built it (it was missing or older than its sources); up_to_date: newer than them now
+    report: dict = {"fmu": str(fmu), "rebuilt": rebuilt, "up_to_date": fmu_build.is_up_to_date(fmu),
+                    "validate_messages": len(problems)}
     if problems:
         report["validate_problems"] = problems
     profiles: dict[str, dict] = {}

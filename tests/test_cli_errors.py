@@ -1,0 +1,30 @@
+"""A user error is one line on stderr that says what and where, exit code 2, no traceback."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def biped(*argv: str, cwd: Path = REPO, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *argv], capture_output=True, text=True,
+                          timeout=60, cwd=cwd, env={**os.environ, "PYTHONPATH": str(REPO), **(env or {})})
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["service", "motion"], "biped service motion: cannot open a session to tcp/127.0.0.1:1"),
+    (["campaign", "report", "runs/nonexistent"], "biped campaign: runs/nonexistent: no such folder"),
+    (["demo", "--resume"], "biped demo: --resume: no earlier demo in runs/demo/"),
+    (["trial", "--push", "3@"], "push '3@': expected IMPULSE@TIME"),
+    (["campaign", "run", "nonexistent.toml"], "nonexistent.toml"),
+])
+def test_user_errors_are_one_line_with_exit_code_2(argv, needle, tmp_path):
+    r = biped(*argv, cwd=tmp_path, env={"BIPED_ZENOH_CONNECT": "tcp/127.0.0.1:1"})
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2, r
+    assert "Traceback" not in r.stderr and needle in lines[-1], r.stderr
+    assert len(lines) == 1, r.stderr
