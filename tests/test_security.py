@@ -196,9 +196,24 @@ def test_a_wrong_password_cannot_open_a_session(secure_bus):
     ("orchestrator", keys.joint_targets(ROBOT), "plant", "motion"),
     ("learning", keys.state(ROBOT), "motion", "estimation"),
     ("plant", keys.command(ROBOT), "motion", "orchestrator"),
+    ("viewer", keys.command(ROBOT), "motion", "orchestrator"),  # `biped view` watches, it cannot drive
+    ("viewer", keys.push(ROBOT), "plant", "orchestrator"),
+    ("viewer", keys.reset(ROBOT), "plant", "orchestrator"),
 ])
 def test_a_role_cannot_publish_outside_its_role(secure_bus, sender, key, receiver, allowed):
     forbidden_put_is_dropped(secure_bus[1], sender, key, receiver, allowed)
+
+
+def test_the_viewer_receives_what_a_recording_shows(secure_bus):
+    _, open_as = secure_bus
+    from orchestrator.recording.bus import SOURCES
+
+    viewer = open_as("viewer")
+    for key_of, _ in SOURCES:
+        key = key_of(ROBOT)
+        producer = next(name for name, role in security.ROLES.items() if any(
+            zenoh.KeyExpr(k).intersects(zenoh.KeyExpr(key)) for k in role.puts) and role.service)
+        assert arrives(open_as(producer), key, Inbox(viewer, key), f"{producer}->{key}".encode()), key
 
 
 def test_only_the_plant_role_declares_the_plants_liveliness_and_health(secure_bus):

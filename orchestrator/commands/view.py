@@ -62,7 +62,7 @@ def main(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     try:
-        session = zenoh.open(config.zenoh_config("client"))
+        session = zenoh.open(config.zenoh_config("client", role="viewer"))
     except (CredentialsError, zenoh.ZError) as exc:
         print(f"biped view: cannot log in on {config.endpoints[0]}: {one_line(exc)}", file=sys.stderr)
         return 2

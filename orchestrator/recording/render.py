@@ -235,7 +235,7 @@ def _write_gif(out: Path, frames, fps: float) -> None:
     images = [Image.fromarray(f).quantize(colors=64, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
               for f in frames]
     images[0].save(out, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0,
-                   optimize=False, disposal=1)
+                   optimize=True, disposal=1)
 
 
 def _write_mp4(out: Path, frames, fps: float, size: tuple[int, int]) -> None:

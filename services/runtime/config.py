@@ -118,7 +118,7 @@ class RuntimeConfig:
         With credentials a router admits only their users and enforces the ACL; a client logs in as
         ``role`` (default the orchestrator's) from the file, else as BIPED_ZENOH_USER. Raises
         security.CredentialsError (one line) for a bad file or unknown role."""
-        if mode == "client" and role is not None and self.links == "peer":
+        if mode == "client" and role in security.SERVICE_ROLES and self.links == "peer":
             mode = "peer"
         conf = zenoh.Config()
         conf.insert_json5("mode", json.dumps(mode))
