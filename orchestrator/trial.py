@@ -33,7 +33,7 @@ from typing import Callable
 import numpy as np
 import zenoh
 
-from interfaces import MODES, FallEvent, GroundTruth, StepEvent, mode_services
+from interfaces import MODES, FallEvent, GroundTruth, SensorFrame, StepEvent, mode_services
 from interfaces.robot import CONTROL_DT
 from orchestrator import gait_metrics
 from orchestrator.link import Liveliness, RobotLink
@@ -44,6 +44,7 @@ from services.runtime.config import RuntimeConfig
 
 CHECK_S = 0.1  # s of silence after which the stack's processes are checked
 STALL_S = 10.0  # s without an event while every process runs = the stack stalled
+RECORDER_READY_S = 10.0  # s a trial's recorder may take to hear the stack
 
 
 
@@ -181,6 +182,10 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
                 command="biped trial", mode=mode, seed=seed, duration_s=duration, step_size_m=step_size,
                 pushes=", ".join(f"{p.impulse} N·s at {p.at} s along {p.direction}" for p in pushes) or "none",
                 code_version=code_version(), params=to_builtins(params)))
+            # the stack walks from its start: once the recorder hears it, it misses nothing of the trial
+            if not recording.bus.wait_heard((SensorFrame, GroundTruth), RECORDER_READY_S):
+                raise StackDied(f"robot {config.robot}: the recorder heard no sensors or ground truth in "
+                                f"{RECORDER_READY_S:.0f} s")
         t_run = time.monotonic()
         with progress_of(duration, f"{mode} trial") as bar:
             rec = record_trial(link, mode, (step_size, 0.0, 0.0), seed, duration, list(pushes), episode=1,

@@ -30,6 +30,8 @@ class BusRecorder:
         self.decode_errors = 0
         self.last_tick: int | None = None
         self.seen = threading.Event()  # set at the first message logged
+        self.heard: set[type] = set()  # the types received at all (before the tick and episode limits)
+        self._heard_changed = threading.Condition()
         self._subs = [session.declare_subscriber(key(robot), self._on(msg_type)) for key, msg_type in SOURCES]
 
     def _on(self, msg_type: type):
@@ -39,6 +41,10 @@ class BusRecorder:
             except DecodeError:
                 self.decode_errors += 1
                 return
+            if msg_type not in self.heard:
+                with self._heard_changed:
+                    self.heard.add(msg_type)
+                    self._heard_changed.notify_all()
             if self.ticks is not None and not self.ticks[0] <= msg.tick <= self.ticks[1]:
                 return
             if self.episode is not None and getattr(msg, "episode", self.episode) != self.episode:
@@ -49,6 +55,11 @@ class BusRecorder:
             self.seen.set()
 
         return on_sample
+
+    def wait_heard(self, types: tuple[type, ...], timeout: float) -> bool:
+        """Wait until samples of all ``types`` arrived (the subscriptions reached their publishers); True if so."""
+        with self._heard_changed:
+            return self._heard_changed.wait_for(lambda: set(types) <= self.heard, timeout)
 
     def close(self) -> None:
         for sub in self._subs:
