@@ -4,6 +4,7 @@ rendered to GIF and MP4, a live view of a running stack, a campaign's recorded p
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -110,10 +111,21 @@ def test_view_follows_a_running_stack_and_saves_it(bus, tmp_path):
         out = tmp_path / "live.rrd"
         r = biped("view", "--robot", config.robot, "--save", str(out), "--duration", "3", env=env)
         assert r.returncode == 0, r.stderr
+        assert biped("walk", "--robot", config.robot, "--mode", "open_loop", env=env).returncode == 0
+        assert biped("push", "--robot", config.robot, "6.0", env=env).returncode == 0
+        time.sleep(1.5)  # the push fells the robot
     finally:
         biped("down", env=env)
     ticks, times, centres, _ = robot_frames(read_recording(out))
     assert len(ticks) >= 150 and 1.5 <= times[-1] - times[0] <= 3.1 and np.isfinite(centres).all()
+    # the service logs say what each service did: start, the mode change, the push, the fall, the stop
+    logs = {name: (tmp_path / config.robot / f"{name}.log").read_text() for name in ("plant", "motion", "analytic")}
+    for name, text in logs.items():
+        assert f"{name}: serving robot {config.robot} via {config.endpoints[0]}, realtime timing" in text, text
+        assert f"{name}: stopping at tick" in text, text
+    assert "motion: mode open_loop, step size [0.0, 0.0, 0.0] m/step, learning on" in logs["motion"]
+    assert re.search(r"push \d+ applied at tick \d+: 6.00 N s", logs["plant"]), logs["plant"]
+    assert "fall at tick" in logs["plant"], logs["plant"]
 
 
 def test_view_errors_are_one_line(tmp_path):
