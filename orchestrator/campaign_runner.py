@@ -33,6 +33,7 @@ from pathlib import Path
 import zenoh
 
 from interfaces import FallEvent, GroundTruth, PushApplied, SafetyEvent, mode_services
+from interfaces.robot import CONTROL_DT
 from orchestrator.campaign import Campaign, PlannedPush
 from orchestrator.link import Liveliness, RobotLink
 from orchestrator.params import service_env
@@ -243,7 +244,8 @@ class PushRecordings:
         path = self.folder / f"{mode}-r{repeat}-p{push_id}.rrd"
         if push_id not in self.pushes or path in self.written or any(r.path == path for r in self.open):
             return
-        ticks = (at_tick - round(self.LEAD_S / 0.01), at_tick + round((self.c.push.window + self.TAIL_S) / 0.01))
+        ticks = (at_tick - round(self.LEAD_S / CONTROL_DT),
+                 at_tick + round((self.c.push.window + self.TAIL_S) / CONTROL_DT))
         info = dict(self.info, mode=mode, repeat=repeat, push=push_id, push_tick=at_tick)
         self.open.append(FileRecording(session, robot, path, info, ticks=ticks, episode=episode))
 

@@ -187,7 +187,7 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
                 raise StackDied(f"robot {config.robot}: the recorder heard no sensors or ground truth in "
                                 f"{RECORDER_READY_S:.0f} s")
         t_run = time.monotonic()
-        with progress_of(duration, f"{mode} trial") as bar:
+        with PlantProgress(duration, f"{mode} trial") as bar:
             rec = record_trial(link, mode, (step_size, 0.0, 0.0), seed, duration, list(pushes), episode=1,
                                check=lambda: stack.failure(live.lost), on_truth=bar)
         wall_run = time.monotonic() - t_run
@@ -221,7 +221,7 @@ def start_recording(session, robot: str, path: Path, info: dict):
     return FileRecording(session, robot, path, info, episode=1)  # the trial's episode (its Reset starts it)
 
 
-class progress_of:
+class PlantProgress:
     """A progress bar of ``total`` s of plant time on stderr (tqdm; shown on a terminal only);
     call it with the plant time reached (s)."""
 

@@ -16,6 +16,7 @@ from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import FancyArrowPatch
 
+from interfaces.robot import CONTROL_DT
 from orchestrator.recording.reader import Entity, RecordingError, read_recording, robot_frames
 
 #: box corners (unit cube, +-1) and the faces as corner indices (counter-clockwise seen from outside)
@@ -141,7 +142,7 @@ class Panel:
         for artist, path in ((self.com, "world/com_floor"), (self.cp, "world/capture_point")):
             p = self._value(path, "Points3D:positions", tick)
             artist.set_data(*(self._project(np.array(p), origin).T if p else ([], [])))
-        shown = [row for start, row in self.pushes if start <= tick < start + round(PUSH_SHOWN_S / 0.01)]
+        shown = [row for start, row in self.pushes if start <= tick < start + round(PUSH_SHOWN_S / CONTROL_DT)]
         if shown:
             end = self.centres[i, 0]  # the arrow points at the trunk where it is now
             a = self._project(np.array([end - np.asarray(shown[-1]["Arrows3D:vectors"][0]), end]), origin)

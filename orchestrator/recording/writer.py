@@ -15,6 +15,7 @@ import rerun as rr
 
 from interfaces import (FallEvent, FootstepPlan, GroundTruth, LearnedOffsets, PushApplied, SafetyEvent, SensorFrame,
                         StepEvent)
+from interfaces.robot import CONTROL_DT
 from model.kinematics import box_model
 from orchestrator.recording import scene
 
@@ -151,7 +152,7 @@ class Recorder:
         self.stream.log("events", rr.TextLog(f"push {a.push_id}: {a.impulse:.2f} N·s along "
                                              f"({a.direction[0]:.2f}, {a.direction[1]:.2f}) for {a.duration} s",
                                              level=rr.TextLogLevel.INFO))
-        self._push_ends = a.tick + max(1, int(round(a.duration / 0.01)))
+        self._push_ends = a.tick + max(1, int(round(a.duration / CONTROL_DT)))
 
     def _fall(self, f: FallEvent) -> None:
         self._at(f.tick, f.t)
