@@ -202,7 +202,7 @@ class FakeRunner:
     def __init__(self, cut: int | None = None, on_store=None):
         self.cut, self.on_store, self.pending = cut, on_store, []
 
-    def __call__(self, c, pending, store, out, workers, in_process=False, attach=None):
+    def __call__(self, c, pending, store, out, workers, in_process=False, attach=None, record=None):
         from orchestrator.campaign_runner import Progress
 
         self.pending.append([(p.mode, p.repeat, p.index) for p in pending])
