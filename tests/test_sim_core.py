@@ -151,3 +151,18 @@ def test_a_fallen_robot_lies_still_until_reset():
     plant.request_reset(1)
     plant.advance(standing_pose())
     assert plant.episode == 1 and plant.ground_truth().com[2] > 0.4
+
+
+def test_a_trunk_mass_and_com_offset_make_a_plant_unlike_the_model():
+    import msgspec
+
+    nominal = BipedSim()
+    heavy = BipedSim(SimConfig(trunk_mass_offset=1.0, trunk_com_offset=0.02))
+    assert heavy.skel.getMass() == pytest.approx(nominal.skel.getMass() + 1.0)
+    # standing in the same pose: the whole-body CoM is the nominal one with 1 kg more, 0.02 m further forward,
+    # at the trunk's CoM
+    trunk_x, m0 = nominal.trunk.getCOM()[0], nominal.skel.getMass()
+    expected = (m0 * nominal.skel.getCOM()[0] + 1.0 * trunk_x + 5.2 * 0.02) / (m0 + 1.0)
+    assert heavy.skel.getCOM()[0] == pytest.approx(expected, abs=1e-9)
+    with pytest.raises(msgspec.ValidationError, match="trunk_mass_offset"):
+        msgspec.convert({"trunk_mass_offset": 50.0}, SimConfig)

@@ -44,6 +44,10 @@ latency_ticks   1            control ticks between command and actuation
 torque_noise    0.05 N m     per joint, per control tick
 ==============  ===========  ===================================================
 
+Plant variants (a robot unlike the controllers' model): ``latency_ticks``, ``backlash``, weaker ``kp`` or
+``torque_limit``, and ``trunk_mass_offset`` (kg added to the trunk, 4.2 kg in the URDF) with
+``trunk_com_offset`` (m, the trunk's CoM moved forward along its x axis).
+
 URDF position and velocity limits (6 rad/s) are enforced by DART joint-limit
 constraints (``Joint.setLimitEnforcement(True)``).
 
@@ -219,6 +223,9 @@ class BipedSim:
                 if s.hasDynamicsAspect():
                     s.getDynamicsAspect().setFrictionCoeff(c.friction)
         self.trunk = self.skel.getBodyNode("trunk")
+        if c.trunk_mass_offset or c.trunk_com_offset:  # a plant variant: the trunk's mass and CoM off the URDF's
+            self.trunk.setMass(self.trunk.getMass() + c.trunk_mass_offset)
+            self.trunk.setLocalCOM(self.trunk.getLocalCOM() + [c.trunk_com_offset, 0.0, 0.0])
         self.feet = (self.skel.getBodyNode("l_foot"), self.skel.getBodyNode("r_foot"))
         self._forces = np.zeros(self.skel.getNumDofs())
         self._max_speed2 = c.max_speed**2

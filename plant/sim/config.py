@@ -32,5 +32,9 @@ class SimConfig(Params):
     fall_tilt: Positive = math.radians(45.0)
     fall_height_fraction: Fraction = 0.6
     max_speed: Positive = 100.0
+    #: a plant unlike the model the controllers were tuned on: mass added to the trunk (kg; a payload, a battery)
+    #: and its centre of mass moved forward (m, trunk frame x), both applied at construction
+    trunk_mass_offset: Annotated[float, msgspec.Meta(ge=-2.0, le=5.0)] = 0.0
+    trunk_com_offset: Annotated[float, msgspec.Meta(ge=-0.1, le=0.1)] = 0.0
     #: the largest push the plant applies, N s (a larger one is refused: ``push_limit``)
     max_push_impulse: Annotated[float, msgspec.Meta(gt=0.0, le=100.0)] = 20.0
