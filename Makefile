@@ -21,7 +21,7 @@ demo: $(STAMP)
 	$(BIN)/biped demo
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=15
 
 # The service image from local parts only (no registry): a debootstrap base and the wheels of this venv.
 docker-base:
