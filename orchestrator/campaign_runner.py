@@ -197,7 +197,6 @@ class Progress:
 
         self.total = total
         self.done = self.falls = self.invalid = 0
-        self.started = time.monotonic()
         self.lock = threading.Lock()
         self.bar = tqdm(total=total, desc="pushes", unit="push", file=sys.stderr, dynamic_ncols=True,
                         postfix={"falls": 0, "invalid": 0}, disable=None)  # None: shown on a terminal only

@@ -176,12 +176,15 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
     link = RobotLink(session, config.robot)
     live = Liveliness(session, config.robot)
     recording = None
+    version, tree = code_version(), to_builtins(params)
     try:
         if record is not None:
-            recording = start_recording(session, config.robot, record, dict(
+            from orchestrator.recording.bus import FileRecording
+
+            recording = FileRecording(session, config.robot, record, dict(
                 command="biped trial", mode=mode, seed=seed, duration_s=duration, step_size_m=step_size,
                 pushes=", ".join(f"{p.impulse} N·s at {p.at} s along {p.direction}" for p in pushes) or "none",
-                code_version=code_version(), params=to_builtins(params)))
+                code_version=version, params=tree), episode=1)  # the trial's episode (its Reset starts it)
             # the stack walks from its start: once the recorder hears it, it misses nothing of the trial
             if not recording.bus.wait_heard((SensorFrame, GroundTruth), RECORDER_READY_S):
                 raise StackDied(f"robot {config.robot}: the recorder heard no sensors or ground truth in "
@@ -201,7 +204,7 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
             result["handler_p99_ms"] = {s: round(h.handler_p99_ms, 3) for s, h in health_of.items()}
             result["deadline_misses"] = {s: h.deadline_misses for s, h in health_of.items()}
             admin.close()
-        result.update(code_version=code_version(), params=to_builtins(params))
+        result.update(code_version=version, params=tree)
         if recording is not None:
             result["recording"] = str(record)
         return result
@@ -212,13 +215,6 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
         link.close()
         session.close()
         stack.stop()
-
-
-def start_recording(session, robot: str, path: Path, info: dict):
-    """A FileRecording of the robot's bus to ``path`` (orchestrator.recording)."""
-    from orchestrator.recording.bus import FileRecording
-
-    return FileRecording(session, robot, path, info, episode=1)  # the trial's episode (its Reset starts it)
 
 
 class PlantProgress:
