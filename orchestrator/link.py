@@ -25,13 +25,13 @@ class RobotLink:
         self.session = session
         self.events: queue.SimpleQueue[Event] = queue.SimpleQueue()
         self.decode_errors = 0
+        self._phases = RecentPhases()  # before the subscribers: their callbacks may fire at once
         self._pubs = {name: session.declare_publisher(key(robot)) for name, key in
                       (("command", keys.command), ("reset", keys.reset), ("push", keys.push))}
         self._subs = [self._subscribe(keys.truth(robot), GroundTruth), self._subscribe(keys.fall(robot), FallEvent),
                       self._subscribe(keys.step(robot), StepEvent), self._subscribe(keys.push_applied(robot), PushApplied),
                       self._subscribe(keys.safety(robot), SafetyEvent),
                       session.declare_subscriber(keys.joint_targets(robot), self._on_targets)]
-        self._phases = RecentPhases()
 
     def _on_targets(self, sample: zenoh.Sample) -> None:
         try:
