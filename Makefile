@@ -13,6 +13,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[view,test]'
+	$(BIN)/python -c "from services.learning.lwpr.kernel import compile_now; compile_now()"
 	touch $(STAMP)
 
 venv: $(STAMP)

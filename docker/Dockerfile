@@ -23,7 +23,8 @@ COPY services /src/services
 COPY plant /src/plant
 COPY orchestrator /src/orchestrator
 COPY bench /src/bench
-RUN /opt/venv/bin/pip install --no-cache-dir --no-deps --no-build-isolation /src
+RUN /opt/venv/bin/pip install --no-cache-dir --no-deps --no-build-isolation /src \
+    && /opt/venv/bin/python -c "from services.learning.lwpr.kernel import compile_now; compile_now()"
 
 # --- the image: the base, dartpy's system libraries, the environment ---
 FROM ${BASE_IMAGE}

@@ -116,10 +116,10 @@ def test_multi_output_and_copy():
     assert not np.array_equal(twin.predict_many(X), pred)
 
 
-def _assert_same_fields(fast: LWPR, ref: LWPR) -> None:
+def _assert_same_fields(compiled: LWPR, ref: LWPR) -> None:
     """Every stored quantity of every field agrees: each of the file format's field state by
     name, then the whole table but its scratch rows (so that no row is left out)."""
-    a, b = fast.subs[0], ref.subs[0]
+    a, b = compiled.subs[0], ref.subs[0]
     assert (a.n, a.n_pruned, a.n_open) == (b.n, b.n_pruned, b.n_open)
     for name in FIELD_NAMES:
         np.testing.assert_allclose(a.field(name, a.n), b.field(name, b.n), rtol=1e-7, atol=1e-9, err_msg=name)
@@ -131,12 +131,12 @@ def _assert_same_fields(fast: LWPR, ref: LWPR) -> None:
 
 
 @pytest.mark.parametrize("n_in", [2, 5])
-def test_fast_update_matches_reference_update(n_in):
-    """The diagonal fast path (default parameters) and the general update agree, field by field."""
+def test_compiled_update_matches_reference_update(n_in):
+    """The compiled diagonal update (default parameters) and the general numpy update agree, field by field."""
     rng = np.random.default_rng(4)
     fast = LWPR(n_in, init_D=3.0, init_alpha=100.0, w_gen=0.2)
     ref = LWPR(n_in, init_D=3.0, init_alpha=100.0, w_gen=0.2)
-    ref.subs[0].fast = False
+    ref.subs[0].compiled = False
     X = rng.uniform(-1, 1, (1500, n_in))
     Y = np.sin(2 * X[:, 0]) + X[:, 1] ** 2 + rng.normal(0, 0.02, len(X))
     for i, (x, y) in enumerate(zip(X, Y)):
@@ -150,3 +150,35 @@ def test_fast_update_matches_reference_update(n_in):
     y, support, std = fast.predict(Xt[0], confidence=True)
     y_ref, support_ref, std_ref = ref.predict(Xt[0], confidence=True)
     np.testing.assert_allclose([y, support, std], [y_ref, support_ref, std_ref], rtol=1e-6, atol=1e-9)
+
+
+def _predict_from_fields(model: LWPR, X: np.ndarray) -> np.ndarray:
+    """The LWPR prediction written out in numpy from the exported field state (normalization 1)."""
+    f = model.subs[0].export()
+    d = model.n_in
+    dx = X[:, None, :] - f["c"][None]  # (N, K, d)
+    u = np.einsum("kij,nkj->nki", f["M"], dx)
+    w = np.exp(-0.5 * np.sum(u * u, axis=2))
+    w *= (w > model.params.w_cutoff) & (f["n_data"] > 2 * d)[None]
+    yl = f["beta0"][None] + np.sum((X[:, None, :] - f["mean_x"][None]) * f["slope"][None], axis=2)
+    sw = w.sum(axis=1)
+    return np.divide((w * yl).sum(axis=1), sw, out=np.zeros(len(X)), where=sw > 0)
+
+
+@pytest.mark.parametrize("diag_only", [True, False])
+def test_compiled_prediction_matches_the_field_formula(diag_only):
+    """The compiled prediction is the activation-weighted mean of the local linear models, for a
+    diagonal and for a full distance metric, also far from the data (exactly 0)."""
+    rng = np.random.default_rng(9)
+    model = LWPR(3, init_D=4.0, init_alpha=50.0, w_gen=0.2, diag_only=diag_only)
+    X = rng.uniform(-1, 1, (800, 3))
+    for x in X:
+        model.update(x, [np.sin(2 * x[0]) + x[1] * x[2]])
+    if not diag_only:
+        M = model.subs[0].export()["M"]
+        assert np.abs(M[:, 0, 1:]).max() > 0.0  # a full metric was learned
+    Xt = np.vstack([rng.uniform(-1, 1, (300, 3)), [[9.0, 9.0, 9.0]]])
+    pred = model.predict_many(Xt)[:, 0]
+    np.testing.assert_allclose(pred, _predict_from_fields(model, Xt), rtol=1e-10, atol=1e-12)
+    assert pred[-1] == 0.0
+    assert model.predict(Xt[0])[0] == pred[0]

@@ -43,6 +43,7 @@ from interfaces import LEARNING_MODES, FallEvent, LearnedOffsets, StateEstimate,
 from model import lipm
 from services.learning import gradient as G
 from interfaces.robot import CONTROL_DT
+from services.learning.lwpr import kernel
 from services.learning.learner import (LearnerParams, Sample, WalkLearner, com_angles, features,
                                       query, update_delay_ticks)
 from services.learning.store import ModelStore, ModelStoreError
@@ -245,6 +246,7 @@ class LearningNode:
 def serve(config: RuntimeConfig) -> None:
     params = section_from_env("learner", LearnerParams)
     store = ModelStore(model_dir(config.robot))
+    kernel.compile_now()  # before the service is announced: a first prediction would stall the control path
     learner = WalkLearner(params)  # only to load the saved version; the worker process owns the learning copy
     if store.restore_into(learner):
         log.info("loaded %s (%d updates)", store.current, learner.n_updates)

@@ -3,7 +3,8 @@
 Algorithm after S. Vijayakumar, A. D'Souza and S. Schaal, "Incremental online learning in high
 dimensions", Neural Computation 17 (2005), and the LWPR library of S. Klanke, S. Vijayakumar and
 S. Schaal, "A library for locally weighted projection regression", JMLR 9 (2008). This is an
-independent pure-numpy implementation; defaults follow the library's.
+independent implementation in numpy, with compiled (numba) kernels for the default update and
+the prediction; defaults follow the library's.
 
 Each output is an independent sub-model made of receptive fields, each a Gaussian kernel with its
 own distance metric and a local linear model fitted by incremental partial least squares.
@@ -13,7 +14,8 @@ own distance metric and a local linear model fitted by incremental partial least
 - ``submodel``: the receptive fields of one output: activation, creation, pruning, prediction.
 - ``table``: the table holding all fields of one output, and named views of it.
 - ``update``: the reference update, for any parameters.
-- ``fast``: the same update for a diagonal metric without meta learning (the defaults).
+- ``kernel``: the compiled update for a diagonal metric without meta learning (the defaults), and
+  the compiled prediction.
 - ``files``: the versioned, checksummed file format; ``LWPRFileError``.
 """
 

@@ -85,7 +85,8 @@ class LWPR:
         xn = np.asarray(x, float) * self._inv_norm_in
         no = self._norm_out_list
         if not confidence:
-            return np.array([sub.predict(xn) * no[i] for i, sub in enumerate(self.subs)])
+            xrow = xn.reshape(1, self.n_in)
+            return np.array([sub.predict_many(xrow)[0] * no[i] for i, sub in enumerate(self.subs)])
         res = [sub.predict_conf(xn) for sub in self.subs]
         y = np.array([r[0] * no[i] for i, r in enumerate(res)])
         support = np.array([r[1] for r in res])

@@ -3,9 +3,10 @@
 LWPR after Vijayakumar, D'Souza and Schaal, "Incremental online learning in high dimensions",
 Neural Computation 17 (2005). A field ``k`` has a centre ``c_k``, a Gaussian kernel
 ``w_k(x) = exp(-0.5 (x - c_k)^T D_k (x - c_k))`` with ``D_k = M_k^T M_k`` and a local linear model
-fitted by incremental PLS (``update``, or ``fast`` for the default parameters). Activations are
-computed for all fields in one vectorized pass, into scratch rows of the table; only the active
-fields (``w > w_cutoff``) are gathered, updated together and scattered back.
+fitted by incremental PLS. For a diagonal metric without meta learning (the defaults) the compiled
+``kernel`` updates the fields in place; otherwise the activations are computed for all fields in one
+vectorized pass, into scratch rows of the table, and only the active fields (``w > w_cutoff``) are
+gathered, updated together by ``update`` and scattered back. Predictions use the compiled kernel.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import math
 
 import numpy as np
 
-from services.learning.lwpr.fast import FastBuffers, rsum, update_fast
+from services.learning.lwpr import kernel
 from services.learning.lwpr.params import LWPRParams
 from services.learning.lwpr.table import FIELD_NAMES, FieldViews, layout
 from services.learning.lwpr.update import project, update_fields
@@ -32,11 +33,9 @@ class SubModel:
         self.mask = mask[:, :, None]
         self.slots = np.arange(d)[:, None]
         self.layout, self.rows = layout(d)
-        self.fast = p.diag_only and not p.meta
-        # lambda stays between init_lambda and final_lambda, so a live field (n_data (1 - lambda)
-        # > 0.1) has n_data > 0.1 / (1 - min lambda); if that exceeds 2 n_in it is also trusted
-        lam_lo = min(p.init_lambda, p.final_lambda)
-        self.live_trusted = 0.0 <= p.tau_lambda <= 1.0 and (lam_lo >= 1.0 or 0.1 / (1.0 - lam_lo) > 2.5 * d)
+        self.compiled = p.diag_only and not p.meta  # the kernel's update applies
+        self.offsets = kernel.offsets(self.layout, d)
+        self.constants = kernel.constants(p)
         self.n = 0
         self.n_pruned = 0
         self.n_open = 0  # fields with fewer than n_in projections in use
@@ -45,7 +44,6 @@ class SubModel:
 
     def _reset_cache(self) -> None:
         self._tv = None  # views of the first n columns of T
-        self._buffers: dict[int, FastBuffers] = {}
         self.xy = np.empty((self.n_in + 1, 1))  # the normalized sample (x, y) of an update
         self._x2 = self.xy[: self.n_in]
         self.xrow = self.xy[: self.n_in, 0]  # callers may write the normalized input here
@@ -57,14 +55,6 @@ class SubModel:
             tv.sq = np.empty((self.n_in, self.n))
             tv.m05 = np.full(self.n_in, -0.5)
         return tv
-
-    def _fast_buffers(self, k: int) -> FastBuffers:
-        buf = self._buffers.get(k)
-        if buf is None:
-            buf = FastBuffers(k, self.n_in, self.layout, self.rows, self.p)
-            if k <= 64:
-                self._buffers[k] = buf
-        return buf
 
     @property
     def capacity(self) -> int:
@@ -111,7 +101,7 @@ class SubModel:
             u = tv.Md * dx
         else:
             u = np.add.reduce(tv.M * dx, axis=1)
-        q = rsum(u * u)
+        q = np.add.reduce(u * u, axis=0)
         q *= -0.5
         return np.exp(q, out=q), dx, u
 
@@ -125,43 +115,38 @@ class SubModel:
         if n == 0:
             self._add(x, y, -1, 0.0)
             return 0.0
-        # activations of all fields, into the scratch rows of the table
-        tv = self._tv or self._table_views()
-        w, sq = tv.w, tv.sq
-        fast = self.fast
-        if fast:  # u holds dx^2 (all the diagonal metric update needs)
-            u = tv.u
-            np.subtract(self._x2, tv.c, out=sq)
-            np.multiply(sq, sq, out=u)
-            np.multiply(tv.Dd, u, out=sq)
+        if self.compiled:
+            yp, i_max, w_max, i_sec, w_sec, closed = kernel.update_diag(self.T, n, self.offsets, self.xrow, y,
+                                                                        self.constants)
+            self.n_open -= closed
         else:
-            np.subtract(self._x2, tv.c, out=tv.dx)
-            if p.diag_only:
-                np.multiply(tv.Md, tv.dx, out=tv.u)
-            else:
-                np.add.reduce(tv.M * tv.dx, axis=1, out=tv.u)
-            np.multiply(tv.u, tv.u, out=tv.sq)
-        np.dot(tv.m05, sq, out=w)
-        np.exp(w, out=w)
-        i_max = w.argmax()
-        w_max = w[i_max]
-        idx = (w > p.w_cutoff).nonzero()[0]
-        yp = 0.0
-        if idx.size:
-            if fast:
-                yp = update_fast(self, self._fast_buffers(idx.size), idx, y)
-            else:
-                yp = update_fields(self, idx, self.xrow, y, w[idx], tv.dx[:, idx], tv.u[:, idx])
+            yp, i_max, w_max, i_sec, w_sec = self._update_general(y)
         if w_max <= p.w_gen:
-            self._add(self.xrow, y, int(i_max), float(w_max))
-        elif w_max > p.w_prune and n > 1:
-            w[i_max] = -1.0
-            i_sec = int(w.argmax())
-            if w[i_sec] > p.w_prune:
-                D = self.field("D")
-                tr_max, tr_sec = np.trace(D[:, :, i_max]), np.trace(D[:, :, i_sec])
-                self._remove(i_max if tr_max < tr_sec else i_sec)
+            self._add(self.xrow, y, i_max, w_max)
+        elif w_max > p.w_prune and n > 1 and w_sec > p.w_prune:
+            D = self.field("D")
+            self._remove(i_max if np.trace(D[:, :, i_max]) < np.trace(D[:, :, i_sec]) else i_sec)
         return yp
+
+    def _update_general(self, y: float) -> tuple[float, int, float, int, float]:
+        """``update.update_fields`` of the active fields, activations in the scratch rows of the table;
+        returns as the kernel does (without the count of completed projections)."""
+        tv = self._tv or self._table_views()
+        np.subtract(self._x2, tv.c, out=tv.dx)
+        if self.p.diag_only:
+            np.multiply(tv.Md, tv.dx, out=tv.u)
+        else:
+            np.add.reduce(tv.M * tv.dx, axis=1, out=tv.u)
+        np.multiply(tv.u, tv.u, out=tv.sq)
+        w = tv.w
+        np.dot(tv.m05, tv.sq, out=w)
+        np.exp(w, out=w)
+        idx = (w > self.p.w_cutoff).nonzero()[0]
+        yp = update_fields(self, idx, self.xrow, y, w[idx], tv.dx[:, idx], tv.u[:, idx]) if idx.size else 0.0
+        order = np.argsort(-w, kind="stable")
+        i_max = int(order[0])
+        i_sec = int(order[1]) if self.n > 1 else -1
+        return yp, i_max, float(w[i_max]), i_sec, float(w[i_sec]) if i_sec >= 0 else -1.0
 
     def _add(self, x: np.ndarray, y: float, i_near: int, w_near: float) -> None:
         """Create a field at ``x`` unless the cap is reached (then nothing happens)."""
@@ -197,23 +182,6 @@ class SubModel:
         self._tv = None
 
     # -- prediction --------------------------------------------------------------------------
-    def predict(self, x: np.ndarray) -> float:
-        n = self.n
-        if n == 0:
-            return 0.0
-        x2 = x[:, None]  # not the update's input buffer: predict stays read-only
-        w, _, _ = self._activations(x2)
-        tv = self._tv
-        w *= (w > self.p.w_cutoff) & (tv.n_data > 2 * self.n_in)
-        sw = w.sum()
-        if sw <= 0.0:
-            return 0.0
-        t = x2 - tv.mean_x
-        t *= tv.slope
-        yl = rsum(t)
-        yl += tv.beta0
-        return float(w.dot(yl) / sw)
-
     def predict_conf(self, x: np.ndarray) -> tuple[float, float, float]:
         """``(y, support, std)`` in normalized output units (see ``LWPR.predict``)."""
         n, d = self.n, self.n_in
@@ -235,21 +203,7 @@ class SubModel:
         std = math.sqrt(abs(float(w @ sigma2 + w @ (yl * yl)) - y * y * sw)) / sw
         return y, float(w.max()), std
 
-    def predict_many(self, X: np.ndarray, chunk: int = 2048) -> np.ndarray:
-        out = np.zeros(len(X))
-        n = self.n
-        if n == 0:
-            return out
-        tv = self._table_views()
-        M, c, mean_x, slope, beta0 = tv.M, tv.c, tv.mean_x, tv.slope, tv.beta0
-        ok = tv.n_data > 2 * self.n_in
-        for a in range(0, len(X), chunk):
-            Xc = X[a : a + chunk]
-            u = np.einsum("ijk,nkj->nki", M, Xc[:, None, :] - c.T)
-            w = np.exp(-0.5 * np.einsum("nki,nki->nk", u, u))
-            w *= (w > self.p.w_cutoff) & ok
-            yl = beta0 + np.einsum("nki,ik->nk", Xc[:, None, :] - mean_x.T, slope)
-            sw = w.sum(axis=1)
-            num = np.einsum("nk,nk->n", w, yl)
-            out[a : a + chunk] = np.divide(num, sw, out=np.zeros_like(num), where=sw > 0)
-        return out
+    def predict_many(self, X: np.ndarray) -> np.ndarray:
+        """Predictions at the normalized inputs ``X (N, n_in)`` (see ``kernel.predict_many``)."""
+        return kernel.predict_many(self.T, self.n, self.offsets, np.ascontiguousarray(X, float), self.p.w_cutoff,
+                                   self.p.diag_only)
