@@ -7,9 +7,9 @@ ground truth until ``duration`` s of plant time or a fall, tears everything
 down and reports::
 
     {"fell", "fall_time", "fall_reason", "sim_time", "wall_time", "steps",
-     "mean_step_size", "foot_clearance_m", "drift_m", "max_tilt", ...}
+     "mean_step_size", "foot_clearance_m", "drift_m", "creep_per_step_m", "max_tilt", ...}
 
-Gait figures (mean step size, clearance) are over the steps after the CPG's
+Gait figures (mean step size, clearance, support-foot creep) are over the steps after the CPG's
 start-up ramp.
 
 A process of the stack that dies or freezes ends the trial within ~2 s with
@@ -133,6 +133,7 @@ def summarize(rec: Recording, startup: float, estimated: bool = True) -> dict:
     steps = gait_metrics.find_steps(sole, lf, rf)
     after = t[steps.index] > startup if len(steps.index) else np.zeros(0, bool)
     lengths, clear = steps.length[after], steps.clearance[after]
+    creep = gait_metrics.support_creep(steps, lf, rf)[after[:-1]]
     return {
         "fell": rec.fall is not None,
         "fall_time": None if rec.fall is None else round(rec.fall.t - t0, 3),
@@ -142,6 +143,7 @@ def summarize(rec: Recording, startup: float, estimated: bool = True) -> dict:
         "mean_step_size": round(float(lengths[:, 0].mean()), 4) if len(lengths) else None,
         "foot_clearance_m": round(float(np.median(clear)), 4) if len(clear) else None,
         "drift_m": round(gait_metrics.drift(lf, rf), 4),
+        "creep_per_step_m": [round(float(v), 5) for v in creep.mean(axis=0)] if len(creep) else None,
         "max_tilt": round(float(tilt.max()), 4),
         "estimated_steps": len(rec.steps) if estimated else None,
         "trajectory_hash": trajectory_hash(rec.truth),
