@@ -185,6 +185,9 @@ def test_learning_curve_counts_falls_before_first_survival():
     assert c["median_falls_before_first_survival"] == 1.0
     assert c["fall_rate"][0] == pytest.approx(2 / 3) and c["n"] == [3, 3, 3, 1, 1]
     assert c["later_fall_rate"] == pytest.approx(1 / 5)  # after first survival: [F, T], [F, F], [F]
+    assert c["fall_rate_from"] == pytest.approx(1 / 2) and c["pushes_from"] == 2  # pushes 4 and 5 of run 0
+    split = learning_curve({0: [True, False, False, True, False]}, {0: [False, False, True, True, False]})
+    assert split["later_following"] == [1, 2] and split["later_new_trial"] == [0, 1]
     never = learning_curve({0: [True, True], 1: [False]})
     assert never["falls_before_first_survival"] == [None, 0] and never["median_falls_before_first_survival"] is None
 
@@ -247,3 +250,11 @@ def test_a_j50_beyond_the_tested_range_is_a_bound_in_the_figure_and_the_report(t
     diamonds = [line for line in ax.get_lines() if line.get_marker() == "D"]
     assert len(diamonds) == 1  # open loop's J50 only; analytic's is an arrow at the range's edge
     assert [t.get_text() for t in ax.get_legend().get_texts()][1] == f"analytic: J50 {fits['analytic'].label()}"
+
+
+def test_a_push_in_the_trial_of_the_previous_one_followed_a_survived_push():
+    from orchestrator.report.data import _follows_survived
+
+    # (repeat, push_index, ..., trial_id), stored out of push order: repeat 1 ran first
+    rows = [(1, 0, 2.0, 11), (1, 1, 2.0, 11), (0, 0, 2.0, 5), (0, 1, 2.0, 5), (0, 2, 2.0, 6), (0, 3, 2.0, 6)]
+    assert _follows_survived(rows).tolist() == [False, True, False, True, False, True]

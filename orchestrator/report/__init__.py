@@ -74,7 +74,8 @@ def write_report(out_dir: Path) -> dict:
                                   "abs_error_m": _rounded(pr.abs_err_mean, 4),
                                   "pitch_deg": _rounded(np.degrees(pr.pitch_mean), 2)}
     runs = {m: falls_by_repeat(pushes[m].fell_by_key()) for m in modes}
-    learning = {m: learning_curve(r) for m, r in runs.items() if len(r) > 1}
+    learning = {m: learning_curve(r, falls_by_repeat(pushes[m].follows_by_key())) for m, r in runs.items()
+                if len(r) > 1}
     for m, c in learning.items():
         summary[m]["learning_curve"] = c
 

@@ -37,10 +37,16 @@ class ModePushes:
     # [size_x - commanded_x (m), theta_pitch_e (rad)], ordered by time after the push
     invalid: int  # pushes with valid != 1
     walking_falls: int  # trials that ended in a fall before their push (the push was retried)
+    follows_survived: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # bool per push: it came in
+    # the trial of the repeat's previous push, which the robot survived (so it was still walking from that one)
 
     def fell_by_key(self) -> dict[tuple[int, int], bool]:
         """(repeat, push_index) -> fell."""
         return dict(zip(self.keys, self.fell.tolist()))
+
+    def follows_by_key(self) -> dict[tuple[int, int], bool]:
+        """(repeat, push_index) -> the push followed a survived push in the same trial."""
+        return dict(zip(self.keys, self.follows_survived.tolist()))
 
 
 def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
@@ -55,8 +61,8 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
         versions = {} if "code_version" not in {r[1] for r in db.execute("PRAGMA table_info(trials)")} else dict(
             db.execute("SELECT code_version, COUNT(*) FROM trials WHERE code_version IS NOT NULL GROUP BY code_version"))
         invalid = dict(db.execute("SELECT mode, COUNT(*) FROM pushes WHERE valid != 1 OR valid IS NULL GROUP BY mode"))
-        valid = db.execute("SELECT mode, repeat, push_index, impulse, fell, recovery_steps, step_sizes FROM pushes "
-                           "WHERE valid = 1 ORDER BY id").fetchall()
+        valid = db.execute("SELECT mode, repeat, push_index, impulse, fell, recovery_steps, step_sizes, trial_id "
+                           "FROM pushes WHERE valid = 1 ORDER BY id").fetchall()
         step_rows = db.execute(
             "SELECT p.mode, s.push_id, s.size_x, s.commanded_x, s.theta_pitch_e FROM steps s "
             "JOIN pushes p ON p.id = s.push_id WHERE p.valid = 1 AND p.fell = 0 "
@@ -78,4 +84,19 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
         recovery_steps=[r[4] for r in rows],
         step_sizes=[json.loads(r[5]) if r[5] else [] for r in rows],
         steps=[np.array(v, dtype=float) for v in steps.get(m, {}).values()],
-        invalid=int(invalid.get(m, 0)), walking_falls=int(walking.get(m) or 0)) for m, rows in pushes.items()}
+        invalid=int(invalid.get(m, 0)), walking_falls=int(walking.get(m) or 0),
+        follows_survived=_follows_survived(rows)) for m, rows in pushes.items()}
+
+
+def _follows_survived(rows: list[tuple]) -> np.ndarray:
+    """Per push row (repeat, push_index, ..., trial_id last): whether the repeat's previous push was in the same
+    trial (a fall ends a trial, so that push was survived)."""
+    last: dict[int, tuple[int, int]] = {}  # repeat -> (push_index, trial_id) of its latest push
+    by_order = sorted(range(len(rows)), key=lambda i: (rows[i][0], rows[i][1]))
+    out = np.zeros(len(rows), dtype=bool)
+    for i in by_order:
+        repeat, index, trial = rows[i][0], rows[i][1], rows[i][-1]
+        prev = last.get(repeat)
+        out[i] = prev is not None and prev[1] == trial and trial is not None
+        last[repeat] = (index, trial)
+    return out

@@ -75,14 +75,20 @@ def _after_push(profiles: dict[str, StepProfile], summary: dict[str, dict]) -> l
 
 def _learning(curves: dict[str, dict]) -> list[str]:
     lines = ["## Learning from scratch (Fig. 6)", "",
-             "Each run (repeat) learns from zero; falls per push number over the runs.", "",
+             "Each run (repeat) learns from zero; falls per push number over the runs. After the first survived "
+             "push, a push either starts a new trial (the previous one fell: reset, then `walk.startup` s of walking) "
+             "or follows a survived push in its trial (`push.settle` s later: the robot may still be recovering).", "",
              "| mode | runs | falls before the first survived push (per run) | median | "
-             "fall rate after it |", "|---|---:|---|---:|---:|"]
+             "fall rate after it | in a new trial | after a survived push | fall rate from push 4 |",
+             "|---|---:|---|---:|---:|---:|---:|---:|"]
     for m, c in curves.items():
         per_run = ", ".join("never" if b is None else str(b) for b in c["falls_before_first_survival"])
+        split = [f"{_fmt(f / n if n else None, '.0%')} ({f} of {n})" for f, n in
+                 (c.get("later_new_trial", (0, 0)), c.get("later_following", (0, 0)))]
         lines.append(f"| {m} | {len(c['falls_before_first_survival'])} | {per_run} | "
                      f"{_fmt(c['median_falls_before_first_survival'], '.1f')} | "
-                     f"{_fmt(c['later_fall_rate'], '.1%')} ({c['later_pushes']} pushes) |")
+                     f"{_fmt(c['later_fall_rate'], '.1%')} ({c['later_pushes']} pushes) | {split[0]} | {split[1]} | "
+                     f"{_fmt(c['fall_rate_from'], '.1%')} ({c['pushes_from']} pushes) |")
     return lines + ["", f"![Falls per push while learning from scratch]({FIG6_NAME})", ""]
 
 

@@ -256,26 +256,38 @@ def falls_by_repeat(fell: dict[tuple[int, int], bool]) -> dict[int, list[bool]]:
     return out
 
 
-def learning_curve(fell_by_repeat: dict[int, list[bool]]) -> dict:
+def learning_curve(fell_by_repeat: dict[int, list[bool]], follows_by_repeat: dict[int, list[bool]] | None = None,
+                   from_index: int = 4) -> dict:
     """Falls per push index over independent learning runs (repeats): push_index (1-based), fall_rate and n
     per index, falls_before_first_survival per run (None if it never survived), their median (None unless
-    every run survived once), and later_fall_rate over the later_pushes after each run's first survival."""
+    every run survived once), later_fall_rate over the later_pushes after each run's first survival, and
+    fall_rate_from (over the pushes_from of index >= ``from_index``). With ``follows_by_repeat`` (per push:
+    it came in the trial of a survived push) the later pushes are also split into those in a new trial
+    (later_new_trial: [falls, pushes]) and those that followed a survived push (later_following)."""
     runs = [np.array(v, dtype=bool) for _, v in sorted(fell_by_repeat.items())]
+    follows = [np.array(v, dtype=bool) for _, v in sorted((follows_by_repeat or {}).items())]
     n_max = max((len(r) for r in runs), default=0)
     rate, n = [], []
     for i in range(n_max):
         col = [r[i] for r in runs if len(r) > i]
         rate.append(float(np.mean(col)))
         n.append(len(col))
-    before, later = [], []
-    for r in runs:
+    before, later, split = [], [], {True: [0, 0], False: [0, 0]}
+    for k, r in enumerate(runs):
         survived = np.flatnonzero(~r)
         before.append(int(survived[0]) if survived.size else None)
         if survived.size:
             later.extend(r[survived[0] + 1:].tolist())
+            for i in range(survived[0] + 1, len(r)) if follows else ():
+                split[bool(follows[k][i])][0] += int(r[i])
+                split[bool(follows[k][i])][1] += 1
     known = [b for b in before if b is not None]
+    tail = [f for r in runs for f in r[from_index - 1:].tolist()]
     return {"push_index": list(range(1, n_max + 1)), "fall_rate": rate, "n": n,
             "falls_before_first_survival": before,
             "median_falls_before_first_survival": float(np.median(known)) if len(known) == len(before) and known
             else None,
-            "later_fall_rate": float(np.mean(later)) if later else None, "later_pushes": len(later)}
+            "later_fall_rate": float(np.mean(later)) if later else None, "later_pushes": len(later),
+            "from_index": from_index, "fall_rate_from": float(np.mean(tail)) if tail else None,
+            "pushes_from": len(tail),
+            **({"later_new_trial": split[False], "later_following": split[True]} if follows else {})}
