@@ -4,7 +4,10 @@ Per seed a fresh learner (``learned_only`` mode, from scratch) walks in place
 and is pushed from behind once per episode (``--pushes`` episodes, push at a
 random time in [6, 6 + --spread] s, i.e. at a random step phase after the CPG
 start-up; the episode runs 3 s past the push). The learner persists over the
-episodes of one seed. Reported per seed: the falls (1/0 per push), the number of
+episodes of one seed. Every push comes in a fresh episode, never to a robot still
+recovering from the last one, unlike the Fig. 6 campaign (campaigns/fig6.toml),
+whose next push follows a survived one 4 s later in the same trial; so the probe's
+later fall rate is lower (16 % vs 42 % on one learner, docs/experiments/learning.md). Reported per seed: the falls (1/0 per push), the number of
 falls before the first survived push, the fall rate over the pushes after it,
 and the largest learned offsets queried. ``--mode learned`` learns alongside the
 analytic controller (the Fig. 4 / Fig. 5 mode); ``--mode open_loop`` or
