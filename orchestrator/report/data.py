@@ -91,12 +91,10 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
 def _follows_survived(rows: list[tuple]) -> np.ndarray:
     """Per push row (repeat, push_index, ..., trial_id last): whether the repeat's previous push was in the same
     trial (a fall ends a trial, so that push was survived)."""
-    last: dict[int, tuple[int, int]] = {}  # repeat -> (push_index, trial_id) of its latest push
-    by_order = sorted(range(len(rows)), key=lambda i: (rows[i][0], rows[i][1]))
+    last_trial: dict[int, int] = {}  # repeat -> trial_id of its latest push so far
     out = np.zeros(len(rows), dtype=bool)
-    for i in by_order:
-        repeat, index, trial = rows[i][0], rows[i][1], rows[i][-1]
-        prev = last.get(repeat)
-        out[i] = prev is not None and prev[1] == trial and trial is not None
-        last[repeat] = (index, trial)
+    for i in sorted(range(len(rows)), key=lambda i: (rows[i][0], rows[i][1])):
+        repeat, trial = rows[i][0], rows[i][-1]
+        out[i] = trial is not None and last_trial.get(repeat) == trial
+        last_trial[repeat] = trial
     return out

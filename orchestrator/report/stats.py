@@ -278,7 +278,8 @@ def learning_curve(fell_by_repeat: dict[int, list[bool]], follows_by_repeat: dic
         before.append(int(survived[0]) if survived.size else None)
         if survived.size:
             later.extend(r[survived[0] + 1:].tolist())
-            for i in range(survived[0] + 1, len(r)) if follows else ():
+        if survived.size and follows:
+            for i in range(survived[0] + 1, len(r)):
                 split[bool(follows[k][i])][0] += int(r[i])
                 split[bool(follows[k][i])][1] += 1
     known = [b for b in before if b is not None]

@@ -19,12 +19,11 @@ FIELD_NAMES = ("M", "D", "alpha", "b", "h", "U", "P", "SXY", "SSX",
 
 
 def layout(d: int) -> tuple[dict[str, tuple[int, int]], int]:
-    """Row ranges of the table and its row count. Related quantities are adjacent so that one
-    numpy call updates several of them: ``MB = (mean_x, beta0)``, ``betaP[j] = (P_j, beta_j)``,
-    ``ACC[j] = (SSX_j, SSY_j, SSs2_j)``, ``DEC`` (all that is decayed by ``lambda``) and
-    ``LSN = (lam, sum_w, n_data)``. ``M``, ``D`` and ``alpha`` are stored diagonal first (see
-    ``matrix``). ``dx``, ``u`` and ``w`` are scratch rows (not model state) holding the activation
-    terms of the current update, so they are gathered together with the fields."""
+    """Row ranges of the table and its row count. Related quantities are adjacent:
+    ``MB = (mean_x, beta0)``, ``betaP[j] = (P_j, beta_j)``, ``ACC[j] = (SSX_j, SSY_j, SSs2_j)`` and
+    ``HR = (H, r)``. ``M``, ``D`` and ``alpha`` are stored diagonal first (see ``matrix``). ``dx``,
+    ``u`` and ``w`` are scratch rows (not model state) holding the activation terms of the current
+    general update, so they are gathered together with the fields."""
     R = d
     span = (d - 1) * (2 * d - 1) + 1
     sizes = [("c", d), ("MB", d + 1), ("slope", d), ("M", span), ("D", span), ("alpha", span),
@@ -36,11 +35,6 @@ def layout(d: int) -> tuple[dict[str, tuple[int, int]], int]:
     for name, size in sizes:
         rows[name] = (o, o + size)
         o += size
-    rows["DEC"] = (rows["sum_w"][0], rows["sum_e2"][1])
-    rows["LSN"] = (rows["lam"][0], rows["n_data"][1])
-    rows["SE"] = (rows["sum_e_cv2"][0], rows["sum_e2"][1])
-    rows["ERR"] = (rows["sum_e_cv2"][0], rows["HR"][1])  # kept unchanged for non-live fields
-    rows["MET"] = (rows["M"][0], rows["alpha"][1])  # ditto
     return rows, o
 
 
@@ -63,8 +57,8 @@ class FieldViews:
         self.c, self.MB, self.slope = blk["c"], blk["MB"], blk["slope"]
         self.mean_x, self.beta0 = self.MB[:d], self.MB[d]
         self.M, self.Md = matrix(A, rows["M"][0], d)
-        self.D, self.Dd = matrix(A, rows["D"][0], d)
-        self.alpha, self.ad = matrix(A, rows["alpha"][0], d)
+        self.D = matrix(A, rows["D"][0], d)[0]
+        self.alpha = matrix(A, rows["alpha"][0], d)[0]
         self.b, self.hm = blk["b"].reshape(d, d, k), blk["hm"].reshape(d, d, k)
         self.U = blk["U"].reshape(R, d, k)
         self.SXY = blk["SXY"].reshape(R, d, k)
@@ -73,15 +67,11 @@ class FieldViews:
         self.lam, self.sum_w, self.n_data = blk["lam"][0], blk["sum_w"][0], blk["n_data"][0]
         self.SSp = blk["SSp"][0]
         self.ACC = blk["ACC"].reshape(R, d + 2, k)
-        self.ACCn = self.ACC[:, : d + 1]
         self.SSX, self.SSY, self.SSs2 = self.ACC[:, :d], self.ACC[:, d], self.ACC[:, d + 1]
         self.sum_e_cv2, self.sum_e2 = blk["sum_e_cv2"], blk["sum_e2"][0]
-        self.E_last = self.sum_e_cv2[R - 1]
         self.HR = blk["HR"]
         self.H, self.r = self.HR[:R], self.HR[R:]
         self.n_reg = blk["n_reg"][0]
-        self.DEC, self.LSN, self.SE = blk["DEC"], blk["LSN"], blk["SE"]
-        self.ERR, self.MET = blk["ERR"], blk["MET"]
         self.dx, self.u, self.w = blk["dx"], blk["u"], blk["w"][0]
 
     def named(self, name: str) -> np.ndarray:
