@@ -23,6 +23,13 @@ A campaign is a TOML file (see ``campaigns/quick.toml``)::
     settle = 3.5                        # s, minimum time between two pushes (>= window)
     jitter = 0.9                        # s (at most 60), uniform random extra delay: random gait phase
 
+    [explore]                           # self-exploration before a learning run's first push:
+    duration = 0.0                      # s walked without pushes, learning (0 = none); the learner
+                                        # disturbs its own steps as [params.learner.explore] says
+    trial = 60.0                        # s per exploration trial (a fall ends one sooner)
+    learn_from_pushes = true            # false: the learner is frozen from the first push on, so the
+                                        # pushes measure only what exploring taught it
+
     [params.learner]                    # any section of the parameter tree (orchestrator/params.py):
     eta = 0.15                          # sim, cpg, capture_step, estimator, learner; unset fields keep
     theta_source = "trunk"              # their defaults (`biped params` prints them all)
@@ -48,7 +55,7 @@ from typing import Annotated
 import msgspec
 import numpy as np
 
-from interfaces import Mode
+from interfaces import LEARNING_MODES, Mode
 from orchestrator.params import StackParams
 
 MAX_PLANNED_PUSHES = 200_000  # modes x repeats x push.count, checked before the plan is made
@@ -84,6 +91,12 @@ class PushSchedule(msgspec.Struct, forbid_unknown_fields=True):
     jitter: Annotated[float, msgspec.Meta(ge=0.0, le=MAX_JITTER)] = 0.9
 
 
+class Explore(msgspec.Struct, forbid_unknown_fields=True):
+    duration: Annotated[float, msgspec.Meta(ge=0.0, le=36_000.0)] = 0.0  # s
+    trial: Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)] = 60.0  # s
+    learn_from_pushes: bool = True
+
+
 class Campaign(msgspec.Struct, forbid_unknown_fields=True):
     name: Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
     modes: Annotated[list[Mode], msgspec.Meta(min_length=1)]
@@ -93,6 +106,7 @@ class Campaign(msgspec.Struct, forbid_unknown_fields=True):
     workers: Annotated[int, msgspec.Meta(ge=1, le=16)] = 1
     record_steps: bool = False
     walk: Walk = msgspec.field(default_factory=Walk)
+    explore: Explore = msgspec.field(default_factory=Explore)
     params: StackParams = msgspec.field(default_factory=StackParams)
 
 
@@ -131,6 +145,10 @@ def _validate(c: Campaign) -> tuple[str, str] | None:
         return "push.direction", "must not be zero"
     if len(set(c.modes)) != len(c.modes):
         return "modes", f"duplicate modes in {c.modes}"
+    if (c.explore.duration > 0 or not c.explore.learn_from_pushes) and not set(c.modes) & set(LEARNING_MODES):
+        return "explore", f"explores or freezes a learner, but none of {c.modes} learns"
+    if not c.explore.learn_from_pushes and c.explore.duration == 0:
+        return "explore.learn_from_pushes", "false needs explore.duration > 0 (a learner frozen at zero learns nothing)"
     return None
 
 

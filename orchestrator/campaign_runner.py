@@ -310,11 +310,11 @@ class BusBackend:
         self.link.drain()
         self.last_event = ("nothing since the stack started", time.monotonic())
 
-    def new_trial(self, mode: str, step_size: float, seed: int) -> int:
+    def new_trial(self, mode: str, step_size: float, seed: int, learning: bool = True) -> int:
         if self.recordings is not None:
             self.recordings.poll()
         self.mode = mode
-        self.link.command(mode, (step_size, 0.0, 0.0), learning=True)
+        self.link.command(mode, (step_size, 0.0, 0.0), learning=learning)
         self.link.reset(seed)
         self.episode += 1
         while True:

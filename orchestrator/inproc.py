@@ -153,8 +153,8 @@ class InProcessBackend:
             self.stack = InProcessStack(mode=mode, step_size=(self.c.walk.step_size, 0.0, 0.0), params=self.c.params)
             self.serving = (mode, repeat)
 
-    def new_trial(self, mode: str, step_size: float, seed: int) -> int:
-        self.stack.set_command(mode, (step_size, 0.0, 0.0), learning=True)
+    def new_trial(self, mode: str, step_size: float, seed: int, learning: bool = True) -> int:
+        self.stack.set_command(mode, (step_size, 0.0, 0.0), learning=learning)
         first = self.stack.reset(seed)
         self.phases.clear()
         self.events = self._events()

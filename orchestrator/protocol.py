@@ -20,7 +20,13 @@ on one ``Backend``:
 * a fall before the push's tick (walking) retries the same push in a new trial, at most
   ``MAX_UNPUSHED_FALLS`` times; after that, and when the backend fails (``StackFailure``:
   a service died, the stack stalled), the push is stored as invalid;
-* each push is stored at once, exactly once (valid or not).
+* each push is stored at once, exactly once (valid or not);
+* a learning run with ``[explore] duration`` first walks that long without pushes, in trials
+  of ``explore.trial`` s (a fall ends one sooner, the next starts with a new Reset), learning
+  while its learner disturbs its own steps (``[params.learner.explore]``); each such trial is
+  stored (``ResultStore.write_exploration``). With ``learn_from_pushes = false`` the learner is
+  frozen from the first push on. A stack failure while exploring stores the run's pushes
+  invalid (``--resume`` replays the run, exploration included).
 
 Lockstep makes a trial a function of its seed and its pushes, so the two backends
 (services on a bus: ``campaign_runner.ServiceBackend``; the in-process chain:
@@ -42,6 +48,7 @@ from orchestrator.results import PushResult, ResultStore
 
 log = logging.getLogger("biped.campaign")
 MAX_UNPUSHED_FALLS = 3  # falls before a push is even applied; then the push is invalid
+EXPLORE_STREAM = 1_000_003  # seed-sequence word that sets exploration trial seeds apart from push trial seeds
 
 
 class StackFailure(RuntimeError):
@@ -56,8 +63,9 @@ class Backend(Protocol):
     def prepare(self, mode: str, repeat: int) -> None:
         """Make the stack serve ``mode`` with the learner of run ``repeat`` (from zero the first time)."""
 
-    def new_trial(self, mode: str, step_size: float, seed: int) -> int:
-        """Command ``mode`` walking at ``step_size`` (m/step), Reset with ``seed``; the new episode's first tick."""
+    def new_trial(self, mode: str, step_size: float, seed: int, learning: bool = True) -> int:
+        """Command ``mode`` walking at ``step_size`` (m/step) with the learner learning or frozen, Reset with
+        ``seed``; the new episode's first tick."""
 
     def push(self, push_id: int, at_tick: int, impulse: float, direction: tuple[float, float], duration: float) -> None:
         """Schedule a push of ``impulse`` N s over ``duration`` s at plant tick ``at_tick``."""
@@ -101,6 +109,11 @@ def trial_seed(c: Campaign, repeat: int, part: int, trial: int) -> int:
     return int(np.random.SeedSequence([c.seed, repeat, part, trial]).generate_state(1)[0])
 
 
+def explore_seed(c: Campaign, repeat: int, trial: int) -> int:
+    """The plant seed of a learning run's ``trial``-th exploration trial (not any push trial's)."""
+    return int(np.random.SeedSequence([c.seed, repeat, EXPLORE_STREAM, trial]).generate_state(1)[0])
+
+
 class RecentPhases:
     """The CPG gait phase (rad) of the most recent ticks, by tick. The protocol asks for a push's phase once
     its outcome window (at most 30 s) is over, so at least 30 s of ticks are kept; the oldest received go
@@ -139,11 +152,19 @@ def run_block(c: Campaign, block: Block, backend: Backend, store: ResultStore, w
     earliest: int | None = None  # None: the next push needs a fresh trial first
     sent_ahead: tuple[int, int] | None = None  # (push index, tick) of a push already sent to the plant
     trials = 0
+    learning = c.explore.learn_from_pushes
 
     def record(result: PushResult) -> None:
         store.write_push(result)
         if on_result is not None:
             on_result(result)
+
+    if mode in LEARNING_MODES and c.explore.duration > 0:
+        failure = explore(c, mode, block.pushes[0].repeat, backend, store, worker)
+        if failure is not None:
+            for push in block.pushes:
+                record(invalid(c, push, 0, f"stack failure while exploring: {failure}"))
+            return
 
     for k, push in enumerate(block.pushes):
         following = block.pushes[k + 1] if k + 1 < len(block.pushes) else None
@@ -154,7 +175,7 @@ def run_block(c: Campaign, block: Block, backend: Backend, store: ResultStore, w
                     backend.prepare(mode, push.repeat)
                     seed = trial_seed(c, push.repeat, block.part, trials)
                     trials += 1
-                    first = backend.new_trial(mode, c.walk.step_size, seed)
+                    first = backend.new_trial(mode, c.walk.step_size, seed, learning)
                     trial_id = store.new_trial(worker, backend.robot, mode, seed)
                     earliest = first + to_ticks(c.walk.startup)
                     sent_ahead = None  # the reset dropped whatever was pending
@@ -190,6 +211,37 @@ def run_block(c: Campaign, block: Block, backend: Backend, store: ResultStore, w
             record(result)
             earliest = result.at_tick + to_ticks(c.push.settle) if result.valid and not result.fell else None
             break
+
+
+def explore(c: Campaign, mode: str, repeat: int, backend: Backend, store: ResultStore, worker: int) -> str | None:
+    """The self-exploration of a learning run before its first push (module docstring): trials without
+    pushes, learning, until ``explore.duration`` s are walked; None, or why the stack failed."""
+    walked, trials = 0.0, 0
+    store.discard_explorations(mode, repeat)  # an earlier attempt's, cut short
+    while walked < c.explore.duration:
+        backend.prepare(mode, repeat)
+        seed = explore_seed(c, repeat, trials)
+        trials += 1
+        first = backend.new_trial(mode, c.walk.step_size, seed, learning=True)
+        trial_id = store.new_trial(worker, backend.robot, mode, seed)
+        end = first + max(1, to_ticks(min(c.explore.trial, c.explore.duration - walked)))
+        last, fall = first, None
+        try:
+            while fall is None and last < end:
+                ev = backend.next_event()
+                if isinstance(ev, FallEvent):
+                    fall = ev
+                elif isinstance(ev, GroundTruth):
+                    last = ev.tick
+        except StackFailure as exc:
+            log.warning("%s/r%d: stack failure while exploring: %s", mode, repeat, exc)
+            store.note_failure(trial_id, str(exc))
+            backend.abort()
+            return str(exc)
+        walked_ticks = max(1, (fall.tick if fall is not None else last) - first)
+        walked += walked_ticks * CONTROL_DT
+        store.write_exploration(mode, repeat, trial_id, round(walked_ticks * CONTROL_DT, 3), fall is not None)
+    return None
 
 
 def _send(c: Campaign, backend: Backend, push: PlannedPush, at_tick: int) -> None:

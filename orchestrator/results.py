@@ -41,6 +41,10 @@ discarded_pushes  rows moved out by discard_run: push_id (its id in pushes),
 moved_steps  the steps rows of moved pushes: from_table ("invalid_attempts" |
           "discarded_pushes"), from_id (row id there), the columns of steps
           but push_id
+explorations  one row per self-exploration trial of a learning run (campaign
+          ``[explore]``): mode, repeat, trial_id, walked (s from Reset to the
+          fall or the trial's end), fell, wall_time (unix time), discarded (unix
+          time when the run began exploring again, on --resume; else NULL)
 """
 
 from __future__ import annotations
@@ -83,6 +87,9 @@ CREATE TABLE IF NOT EXISTS discarded_pushes (
     id INTEGER PRIMARY KEY, push_id INTEGER, {_PUSH_DEFS}, discard_reason TEXT, discarded REAL);
 CREATE TABLE IF NOT EXISTS moved_steps (
     id INTEGER PRIMARY KEY, from_table TEXT, from_id INTEGER, {_STEP_DEFS});
+CREATE TABLE IF NOT EXISTS explorations (
+    id INTEGER PRIMARY KEY, mode TEXT NOT NULL, repeat INTEGER NOT NULL, trial_id INTEGER, walked REAL,
+    fell INTEGER, wall_time REAL, discarded REAL);
 """
 
 DB_NAME = "results.sqlite"
@@ -333,6 +340,18 @@ class ResultStore:
                 f"INSERT INTO steps (push_id, {STEP_COLUMNS}) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 [(push_id, s["step_index"], s["t_after_push"], s["size_x"], s["size_y"], s["duration"],
                   s["commanded_x"], s["theta_pitch_e"], s["theta_roll_e"]) for s in r.steps])
+
+    def write_exploration(self, mode: str, repeat: int, trial_id: int, walked: float, fell: bool) -> None:
+        """Store one self-exploration trial of run (mode, repeat): ``walked`` s, whether it ended in a fall."""
+        with self._transaction(f"cannot store an exploration trial of {mode}/r{repeat}") as db:
+            db.execute("INSERT INTO explorations (mode, repeat, trial_id, walked, fell, wall_time) "
+                       "VALUES (?, ?, ?, ?, ?, ?)", (mode, repeat, trial_id, walked, int(fell), time.time()))
+
+    def discard_explorations(self, mode: str, repeat: int) -> None:
+        """Mark the stored exploration trials of run (mode, repeat) discarded: the run explores again."""
+        with self._transaction(f"cannot discard the exploration of {mode}/r{repeat}") as db:
+            db.execute("UPDATE explorations SET discarded = ? WHERE mode = ? AND repeat = ? AND discarded IS NULL",
+                       (time.time(), mode, repeat))
 
     def discard_run(self, mode: str, repeat: int, reason: str) -> int:
         """Move every row of (mode, repeat) from ``pushes`` (and their steps) to ``discarded_pushes`` with

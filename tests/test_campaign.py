@@ -284,3 +284,63 @@ def test_in_process_resume_replays_a_learning_run_cut_short(tmp_path, tiny_campa
     assert con.execute("SELECT push_index, discard_reason LIKE 'learning run cut short%' FROM discarded_pushes"
                        ).fetchall() == [(0, 1)]
     con.close()
+
+
+EXPLORING = {**LEARNING, "push": {**LEARNING["push"], "count": 2},
+             "explore": {"duration": 12.0, "trial": 8.0, "learn_from_pushes": False},
+             "params": {"learner": {"eta": 0.3, "explore": {"step": 0.05, "time": 0.04, "every": 3, "start": 4}}}}
+
+
+def test_a_learning_run_explores_first_then_meets_its_pushes_frozen(tmp_path, tiny_campaign):
+    """[explore]: the learning run walks 12 s without pushes (trials of 8 s, learning, its learner disturbing
+    its own steps), then its pushes come with the learner frozen: it learns nothing more from them."""
+    from orchestrator import protocol
+    from orchestrator.inproc import InProcessBackend
+    from orchestrator.results import ResultStore
+
+    c, _ = cf.load(tiny_campaign(**EXPLORING))
+    backend, store = InProcessBackend(c), ResultStore(tmp_path / "out")
+    starts = []  # (learning, the learner's updates) at the start of every trial
+    new_trial = backend.new_trial
+
+    def counting(mode, step_size, seed, learning=True):
+        starts.append((learning, backend.stack.learner.n_updates))
+        return new_trial(mode, step_size, seed, learning)
+
+    backend.new_trial = counting
+    [block] = protocol.blocks(cf.plan(c), 1)
+    protocol.run_block(c, block, backend, store)
+    explored = [learning for learning, _ in starts].index(False)
+    assert explored == 2 and all(learning for learning, _ in starts[:explored])  # 8 s + 4 s, then the pushes
+    learned = starts[explored][1]
+    assert learned > 0 and backend.stack.learning_node.explored_steps >= 2
+    assert all(n == learned for _, n in starts[explored:]) and backend.stack.learner.n_updates == learned
+    store.close()
+
+
+@pytest.mark.integration
+def test_an_exploring_campaign_stores_its_exploration_and_reports_it(tmp_path, tiny_campaign):
+    path, out = tiny_campaign(**EXPLORING), tmp_path / "out"
+    done = subprocess.run([sys.executable, "-m", "orchestrator.cli", "campaign", "run", str(path), "--out", str(out),
+                           "--in-process"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    con = sqlite3.connect(out / "results.sqlite")
+    trials = con.execute("SELECT mode, repeat, walked, fell, discarded FROM explorations ORDER BY id").fetchall()
+    assert con.execute("SELECT count(*), min(valid) FROM pushes").fetchone() == (2, 1)
+    con.close()
+    assert [t[:2] for t in trials] == [("learned_only", 0)] * 2 and all(t[4] is None for t in trials)
+    assert sum(t[2] for t in trials) == pytest.approx(12.0, abs=0.02) or any(t[3] for t in trials)
+    report = (out / "report.md").read_text()
+    assert "## Self-exploration before the first push" in report and "frozen" in report
+    assert f"| learned_only | 1 | 2 | {sum(t[2] for t in trials) / 60:.1f} | {sum(t[3] for t in trials)} |" in report
+
+
+@pytest.mark.parametrize("edit, reason", [
+    ({"modes": ["open_loop"], "explore": {"duration": 10.0}}, "none of ['open_loop'] learns"),
+    ({"explore": {"learn_from_pushes": False}}, "needs explore.duration > 0"),
+])
+def test_an_exploration_without_a_learner_is_refused(tiny_campaign, edit, reason):
+    with pytest.raises(cf.CampaignError, match="explore"):
+        cf.load(tiny_campaign(**{**LEARNING, **edit}))
+    with pytest.raises(cf.CampaignError, match=re.escape(reason)):
+        cf.load(tiny_campaign(**{**LEARNING, **edit}))

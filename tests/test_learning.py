@@ -369,3 +369,45 @@ def test_learner_parameters_come_from_their_section_of_biped_params():
                          ('{"learning": {}}', r"unknown sections \['learning'\]")):
         with pytest.raises(ParamsError, match=message):
             section_from_env("learner", LearnerParams, {"BIPED_PARAMS": bad})
+
+
+def test_exploration_disturbs_every_nth_step_reproducibly_and_the_disturbed_step_teaches_nothing():
+    """Self-exploration: from step ``start`` every ``every``-th step of an episode gets a random offset, the
+    same for the same (seed, episode, step); it is added to the learned offsets only while learning, and the
+    explored step's samples teach nothing (its step-size error is the learner's own), the next step's do."""
+    from msgspec.structs import replace
+
+    from interfaces import WalkCommand
+    from services.learning.learner import ExploreParams, exploration
+    from services.learning.service import LearningNode
+
+    ex = ExploreParams(step=0.05, lateral=0.02, time=0.04, every=3, start=2, seed=7)
+    drawn = [exploration(ex, 1, k) for k in range(9)]
+    assert [d is not None for d in drawn] == [False, False, True, False, False, True, False, False, True]
+    assert drawn[2] == exploration(ex, 1, 2) != exploration(ex, 2, 2)
+    assert all(abs(d[0]) <= 0.05 and abs(d[1]) <= 0.02 and abs(d[2]) <= 0.04 for d in drawn if d)
+    assert exploration(ExploreParams(), 1, 2) is None  # all limits 0: no exploration
+
+    def walk(learning: bool):
+        """Steps 0-3 of episode 1 (support alternating every 10 ticks): offsets per tick, jobs per step."""
+        p = LearnerParams(explore=replace(ex, every=2, start=1))
+        node = LearningNode(p, WalkLearner(p).models)
+        cmd = WalkCommand(tick=0, t=0.0, mode="learned", learning=learning)
+        offsets, jobs = [], []
+        for step in range(4):
+            for k in range(10):
+                tick = 10 * step + k
+                state = replace(_state(tick), support="left" if step % 2 == 0 else "right")
+                offsets.append(node.tick(state, cmd))
+            jobs.append(node.step_job(_step_event(10 * step + 10), cmd))
+        return node, offsets, jobs
+
+    node, offsets, jobs = walk(learning=True)
+    assert node.explored_steps == 2  # steps 1 and 3
+    d1 = exploration(node.params.explore, 1, 1)
+    assert offsets[10].d_step[0] == pytest.approx(d1[0]) and offsets[10].d_time == pytest.approx(d1[2])
+    assert offsets[10].d_step[1] == pytest.approx(d1[1])  # outward = +y: the right foot supports, the left swings
+    assert offsets[5].d_step == [0.0, 0.0] and offsets[25].d_step == [0.0, 0.0]  # steps 0 and 2: untouched
+    assert jobs[0] is not None and jobs[2] is not None and jobs[1] is None and jobs[3] is None
+    node, offsets, _ = walk(learning=False)  # a frozen learner does not explore
+    assert node.explored_steps == 0 and all(o.d_step == [0.0, 0.0] and o.d_time == 0.0 for o in offsets)

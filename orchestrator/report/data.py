@@ -22,6 +22,18 @@ class Campaign:
     backend: str  # "services" | "in-process"
     params: dict | None  # the resolved parameter tree the stacks ran with (orchestrator/params.py)
     trial_code_versions: dict[str, int] = field(default_factory=dict)  # code version -> trials it measured
+    exploration: dict[str, Exploration] = field(default_factory=dict)  # learning mode -> its self-exploration
+    learn_from_pushes: bool = True  # False: the learners were frozen from their first push on
+
+
+@dataclass(frozen=True)
+class Exploration:
+    """A learning mode's self-exploration before its first push, over its runs (repeats)."""
+
+    runs: int
+    trials: int
+    walked: float  # s, summed over the runs
+    falls: int
 
 
 @dataclass(frozen=True)
@@ -55,8 +67,12 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
         raise FileNotFoundError(path)
     db = sqlite3.connect(path)
     try:
-        row = db.execute("SELECT name, file, file_hash, code_version, backend, params FROM campaign WHERE id = 1"
-                         ).fetchone()
+        row = db.execute("SELECT name, file, file_hash, code_version, backend, params, spec FROM campaign "
+                         "WHERE id = 1").fetchone()
+        tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        explored = [] if "explorations" not in tables else db.execute(
+            "SELECT mode, COUNT(DISTINCT repeat), COUNT(*), SUM(walked), SUM(fell) FROM explorations "
+            "WHERE discarded IS NULL GROUP BY mode").fetchall()
         walking = dict(db.execute("SELECT mode, SUM(walking_fall) FROM trials GROUP BY mode"))
         versions = {} if "code_version" not in {r[1] for r in db.execute("PRAGMA table_info(trials)")} else dict(
             db.execute("SELECT code_version, COUNT(*) FROM trials WHERE code_version IS NOT NULL GROUP BY code_version"))
@@ -75,7 +91,11 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
     steps: dict[str, dict[int, list[tuple[float, float]]]] = {}
     for mode, push_id, sx, cx, pitch in step_rows:
         steps.setdefault(mode, {}).setdefault(push_id, []).append((sx - cx, pitch))
-    campaign = Campaign(*row[:5], json.loads(row[5]) if row[5] else None, versions) if row else \
+    spec = json.loads(row[6]) if row and row[6] else {}
+    campaign = Campaign(*row[:5], json.loads(row[5]) if row[5] else None, versions,
+                        {m: Exploration(int(runs), int(n), float(walked), int(falls))
+                         for m, runs, n, walked, falls in explored},
+                        bool(spec.get("explore", {}).get("learn_from_pushes", True))) if row else \
         Campaign("unknown", "unknown", "unknown", "unknown", "unknown", None)
     return campaign, {m: ModePushes(
         keys=[(repeat, index) for repeat, index, *_ in rows],

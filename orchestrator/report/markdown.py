@@ -92,11 +92,24 @@ def _learning(curves: dict[str, dict]) -> list[str]:
     return lines + ["", f"![Falls per push while learning from scratch]({FIG6_NAME})", ""]
 
 
+def _exploration(campaign: Campaign) -> list[str]:
+    during = "frozen (they measure only what exploring taught)" if not campaign.learn_from_pushes else "learning"
+    return ["## Self-exploration before the first push", "",
+            "Each learning run first walked without pushes, learning while it disturbed its own steps "
+            f"(`[params.learner.explore]`); during the pushes the learner was {during}.", "",
+            "| mode | runs | trials | walked (min, all runs) | falls | falls per run |", "|---|---:|---:|---:|---:|---:|",
+            *[f"| {m} | {e.runs} | {e.trials} | {e.walked / 60:.1f} | {e.falls} | {e.falls / e.runs:.1f} |"
+              for m, e in campaign.exploration.items()], ""]
+
+
 def document(campaign: Campaign, db_name: str, summary: dict[str, dict], paired: dict[tuple[str, str], PairedFalls],
              profiles: dict[str, StepProfile], learning: dict[str, dict]) -> str:
     """report.md. ``summary``: per mode in report order, as returned by ``write_report``; ``paired``,
     ``profiles`` and ``learning`` (learning curves): the sections after Fig. 4, each left out if empty."""
-    lines = _header(campaign, db_name, summary) + _fall_probability(summary)
+    lines = _header(campaign, db_name, summary)
+    if campaign.exploration:
+        lines += _exploration(campaign)
+    lines += _fall_probability(summary)
     if paired:
         lines += _paired(paired)
     if profiles:

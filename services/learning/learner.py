@@ -60,6 +60,35 @@ Dimension = Literal["sagittal", "lateral", "timing"]
 DIMENSIONS: tuple[Dimension, ...] = ("sagittal", "lateral", "timing")
 
 
+class ExploreParams(Params):
+    """Self-exploration, the future work of Missura & Behnke: while it learns, the learner disturbs its own
+    walk. From the ``start``-th step of an episode, every ``every``-th step gets a random offset, each part
+    drawn uniformly in [-limit, limit] from (``seed``, episode, step): the step size (``step``, m), the outward
+    step width (``lateral``, m) and the step timing (``time``, s). The explored step teaches nothing (its
+    error is the learner's own choice); the steps after it, the robot's recovery, teach as any step does.
+    All limits 0 (the default): no exploration."""
+
+    step: Annotated[float, msgspec.Meta(ge=0.0, le=0.15)] = 0.0  # m, sagittal footstep offset limit
+    lateral: Annotated[float, msgspec.Meta(ge=0.0, le=0.1)] = 0.0  # m, outward footstep offset limit
+    time: Annotated[float, msgspec.Meta(ge=0.0, le=0.2)] = 0.0  # s, step timing offset limit
+    every: Annotated[int, msgspec.Meta(ge=2, le=1000)] = 4  # steps from one explored step to the next
+    start: Annotated[int, msgspec.Meta(ge=0, le=1000)] = 12  # steps of an episode before the first explored one
+    seed: Annotated[int, msgspec.Meta(ge=0)] = 0
+
+    @property
+    def active(self) -> bool:
+        return self.step > 0.0 or self.lateral > 0.0 or self.time > 0.0
+
+
+def exploration(p: ExploreParams, episode: int, step: int) -> tuple[float, float, float] | None:
+    """The self-inflicted (dS_x m, dS_y outward m, dT s) of an episode's ``step``-th step (0 = the first), or
+    None for a step that is not explored."""
+    if not p.active or step < p.start or (step - p.start) % p.every:
+        return None
+    u = np.random.default_rng([p.seed, episode, step]).uniform(-1.0, 1.0, 3)
+    return float(u[0] * p.step), float(u[1] * p.lateral), float(u[2] * p.time)
+
+
 class LearnerParams(Params):
     """The learner's parameters (units in the comments)."""
 
@@ -82,6 +111,7 @@ class LearnerParams(Params):
     max_samples: Annotated[int, msgspec.Meta(ge=1)] = 120  # per step (ticks); older samples of a long step are thinned
     update_latency: NonNegative = 0.03  # s from a step's exchange until its update is queried (lockstep; service.py)
     gradient: G.GradientParams = msgspec.field(default_factory=G.GradientParams)
+    explore: ExploreParams = msgspec.field(default_factory=ExploreParams)
 
 
 @dataclass(frozen=True)
@@ -98,6 +128,7 @@ class Sample:
     outward: float  # +1 when the left foot swings, -1 when the right one does
     capture_x: float = 0.0  # m, estimated CoM capture point over the support foot (capture_input)
     capture_out: float = 0.0  # m, its outward component
+    explored: bool = False  # a tick of a step the learner disturbed itself (ExploreParams): teaches nothing
 
 
 def all_finite(samples: list[Sample], *ends: G.StepEnd) -> bool:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import bisect
 import collections
+import dataclasses
 import logging
 import multiprocessing as mp
 import os
@@ -44,7 +45,7 @@ from model import lipm
 from services.learning import gradient as G
 from interfaces.robot import CONTROL_DT
 from services.learning.lwpr import kernel
-from services.learning.learner import (LearnerParams, Sample, WalkLearner, com_angles, features,
+from services.learning.learner import (LearnerParams, Sample, WalkLearner, com_angles, exploration, features,
                                       query, update_delay_ticks)
 from services.learning.store import ModelStore, ModelStoreError
 from services.runtime import RuntimeConfig, Service
@@ -120,6 +121,9 @@ class LearningNode:
         self.samples: list[Sample] = []
         self.sample_ticks: list[int] = []
         self.recent: collections.deque[StateEstimate] = collections.deque(maxlen=64)
+        self.support, self.step_in_episode = "", -1  # the current step's support foot and its number (0 = first)
+        self.perturbation: tuple[float, float, float] | None = None  # this step's self-exploration offsets
+        self.explored_steps = 0  # steps the learner disturbed itself on (ExploreParams), in every episode
         self.late_updates = 0  # lockstep swaps not made at their due tick (worker stalled or died; event late)
         self._expected: collections.deque[tuple[int, int]] = collections.deque()  # (due tick, seq), in order
         self._delivered: dict[int, tuple[dict, int]] = {}
@@ -183,15 +187,27 @@ class LearningNode:
             self.episode, self.fallen_at, self.last_step_tick = e.episode, None, -1
             self.samples, self.sample_ticks = [], []
             self.recent.clear()
+            self.support, self.step_in_episode = e.support, 0
+            self.perturbation = None
+        elif e.support != self.support:
+            self.support, self.step_in_episode = e.support, self.step_in_episode + 1
+            self.perturbation = exploration(self.params.explore, e.episode, self.step_in_episode) \
+                if command.learning and command.mode in LEARNING_MODES and self.fallen_at is None else None
+            self.explored_steps += self.perturbation is not None
         p = self.params
         angles = com_angles(e.com, e.com_vel) if p.theta_source == "com" else (e.pitch, e.pitch_rate, e.roll, e.roll_rate)
         capture = (float(lipm.capture_point(e.com[0], e.com_vel[0], p.gradient.C)),
                    float(lipm.capture_point(e.com[1], e.com_vel[1], p.gradient.C))) if p.capture_input else (0.0, 0.0)
         s = features(*angles, e.support, e.time_in_step, tuple(command.step_size), p, capture)
+        if self.perturbation is not None:
+            s = dataclasses.replace(s, explored=True)
         self.samples.append(s)
         self.sample_ticks.append(e.tick)
         self.recent.append(e)
         dx, dy, dt = query(self.models, s, p)
+        if self.perturbation is not None:
+            ex, ey, et = self.perturbation
+            dx, dy, dt = dx + ex, dy + s.outward * ey, dt + et
         return LearnedOffsets(tick=e.tick, t=e.t, d_step=[dx, dy], d_time=dt, n_updates=self.n_updates)
 
     def _take_samples(self, before_tick: int) -> list[Sample]:
@@ -203,14 +219,17 @@ class LearningNode:
         return samples
 
     def step_job(self, ev: StepEvent, command: WalkCommand) -> UpdateJob | None:
-        """The update job of a finished step, or None when not learning, when the robot is already down, or
-        for a replayed StepEvent (the plant re-sends a SensorFrame after RESEND_S without JointTargets, and
-        the estimation service then replays its outputs of that tick)."""
+        """The update job of a finished step, or None when not learning, when the robot is already down, for
+        a step the learner disturbed itself (ExploreParams), or for a replayed StepEvent (the plant re-sends
+        a SensorFrame after RESEND_S without JointTargets, and the estimation service then replays its
+        outputs of that tick)."""
         if ev.episode == self.episode and ev.tick <= self.last_step_tick:
             return None
         if ev.episode == self.episode:
             self.last_step_tick = ev.tick
         samples = self._take_samples(ev.tick)
+        if any(s.explored for s in samples):
+            return None
         if (command.learning and command.mode in LEARNING_MODES and ev.episode == self.episode
                 and (self.fallen_at is None or ev.tick < self.fallen_at)):
             return UpdateJob(samples, ev, ev.tick + self.update_delay)
@@ -223,13 +242,16 @@ class LearningNode:
         at the commanded size (no step-size term), with the CoM state of the last
         estimate before the fall tick relative to the support foot. The plant runs
         on until the reset: the states of later ticks, and the steps of the
-        robot on the floor, are not learned from. gradient.py clips theta_E and G."""
+        robot on the floor, are not learned from, nor is a fall in a step the learner disturbed itself
+        (ExploreParams). gradient.py clips theta_E and G."""
         before = [e for e in self.recent if e.tick < fall.tick]
         if not before or fall.episode != self.episode or self.fallen_at is not None:
             return None
         e = before[-1]
         self.fallen_at = fall.tick
         samples = self._take_samples(fall.tick)
+        if any(s.explored for s in samples):
+            return None
         sx, sy, _ = command.step_size
         outward = -1.0 if e.support == "left" else 1.0  # the foot that would have landed
         step = [sx, outward * (self.params.gradient.foot_separation + sy), 0.0]
