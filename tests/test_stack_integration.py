@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
+from orchestrator.params import resolve, to_builtins
 from orchestrator.trial import PushSpec, run_trial
 
 pytestmark = pytest.mark.integration
@@ -50,9 +52,10 @@ def test_realtime_mode_paces_the_plant_by_the_wall_clock(tmp_path, private_confi
 
 
 def test_learning_in_lockstep_equals_the_in_process_stack(tmp_path, private_config):
-    """learned_only from scratch, a push that fells the robot, then an episode with what it learned: the
-    real services (update worker process, model files, async swap) give bit-identical trajectories to
-    orchestrator.inproc, so lockstep learning runs do not depend on the machine's speed."""
+    """learned_only from scratch, exploring (it disturbs its own steps), a push that fells the robot, then an
+    episode with what it learned: the real services (update worker process, model files, async swap) give
+    bit-identical trajectories to orchestrator.inproc, so lockstep learning runs do not depend on the
+    machine's speed."""
     import zenoh
 
     from orchestrator.inproc import InProcessStack
@@ -64,8 +67,10 @@ def test_learning_in_lockstep_equals_the_in_process_stack(tmp_path, private_conf
     episodes = [(1000, 7.5, [PushSpec(2.5, 6.2)]), (1001, 7.0, [])]
     config = private_config("lrn")
     start_router(config, tmp_path)
+    params = resolve({"learner": {"explore": {"step": 0.04, "time": 0.03, "every": 3, "start": 6}}})
     stack = LocalStack(config, mode_services("learned_only"), tmp_path,
-                       {"BIPED_SEED": "0", "BIPED_LEARNING_DIR": str(tmp_path / "models")})
+                       {"BIPED_SEED": "0", "BIPED_LEARNING_DIR": str(tmp_path / "models"),
+                        "BIPED_PARAMS": json.dumps(to_builtins(params))})
     stack.start()
     session = zenoh.open(config.zenoh_config("client"))
     link = RobotLink(session, config.robot)
@@ -77,10 +82,11 @@ def test_learning_in_lockstep_equals_the_in_process_stack(tmp_path, private_conf
         session.close()
         stack.stop()
         stop_pid_file(tmp_path / "router.pid")
-    local = InProcessStack(mode="learned_only", learning=True)
+    local = InProcessStack(mode="learned_only", params=params, learning=True)
     in_process = [local.episode(seed, duration, pushes) for seed, duration, pushes in episodes]
     assert served[0].fall is not None and in_process[0].fall is not None
     assert served[0].fall.tick - served[0].truth[0].tick == in_process[0].fall.tick - in_process[0].truth[0].tick
     assert local.learner.n_updates > 10  # it did learn, from the steps and from the fall
+    assert local.learning_node.explored_steps > 3
     for a, b in zip(served, in_process):
         assert trajectory_hash(a.truth) == trajectory_hash(b.truth)
