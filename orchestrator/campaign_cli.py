@@ -215,8 +215,10 @@ def _measure(c: campaign_file.Campaign, store: ResultStore, file: Path, file_has
                and (modes is None or p.mode in modes)]
     reset_learners(out, {(p.mode, p.repeat) for p in pending if p.mode in LEARNING_MODES})
     n_workers = len(attach) if attach else workers or c.workers
-    print(f"campaign {c.name}: {len(pending)} pushes to run ({len(done)} already stored), {n_workers} workers -> {out}",
-          flush=True)
+    exploring = {(p.mode, p.repeat) for p in pending if p.mode in LEARNING_MODES} if c.explore.duration else set()
+    explore_note = f"; {len(exploring)} learning runs explore {c.explore.duration:g} s first" if exploring else ""
+    print(f"campaign {c.name}: {len(pending)} pushes to run ({len(done)} already stored), {n_workers} workers -> {out}"
+          f"{explore_note}", flush=True)
     recordings = PushRecordings(c, record, out / "recordings", dict(
         command=f"biped campaign run {file}", campaign=c.name, code_version=code_version(), params=params)) \
         if record else None
