@@ -58,16 +58,27 @@ def add_lazy_subcommands(sub: argparse._SubParsersAction, table: dict[str, tuple
     return parsers
 
 
-def show_defaults(parser: argparse.ArgumentParser) -> None:
-    """Append its default to the help of every option of ``parser`` (and of its sub-commands) that has one and
-    does not say it already."""
+def states_a_default(action: argparse.Action) -> bool:
+    """Whether ``action`` is an option with a value default worth stating: not a flag, and not None, False,
+    suppressed or empty (0 and 0.0 are defaults)."""
+    default = action.default
+    no_default = (default is None or default is False or default is argparse.SUPPRESS
+                  or (isinstance(default, (str, list, tuple)) and len(default) == 0))
+    return bool(action.option_strings) and not no_default and not isinstance(action, argparse._StoreConstAction)
+
+
+def complete_help(parser: argparse.ArgumentParser) -> None:
+    """Complete the help of ``parser`` and of its sub-commands: a sub-command without a description gets its
+    one-line help as one; an option that states a default its help does not mention gets " (default ...)"."""
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
-            for sub in action.choices.values():
-                show_defaults(sub)
-        elif (action.option_strings and action.help and action.help != argparse.SUPPRESS
-              and action.default not in (None, False, [], argparse.SUPPRESS)
-              and not isinstance(action, argparse._StoreConstAction) and "default" not in action.help):
+            for choice in action._choices_actions:
+                sub = action.choices[choice.dest]
+                if sub.description is None:
+                    sub.description = choice.help
+                complete_help(sub)
+        elif (states_a_default(action) and action.help and action.help != argparse.SUPPRESS
+              and "default" not in action.help):
             action.help += " (default %(default)s)"
 
 
@@ -91,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = OneLineErrors(prog="biped", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     add_lazy_subcommands(sub, COMMANDS, "_module")
-    show_defaults(parser)
+    complete_help(parser)
     return parser
 
 

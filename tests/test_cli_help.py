@@ -1,4 +1,5 @@
-"""Every option of every `biped` command says what it is, and its default where it has one."""
+"""Every option of every `biped` command says what it is, and its default where it has one; every command and
+sub-command has a description."""
 
 import argparse
 
@@ -13,6 +14,12 @@ def _parsers(parser: argparse.ArgumentParser, name: str = "biped"):
                 yield from _parsers(sub, f"{name} {sub_name}")
 
 
+def _no_default(value) -> bool:
+    """None, False, suppressed or empty: nothing to state (``0 in (None, False)`` is True, so no ``in`` here)."""
+    return (value is None or value is False or value is argparse.SUPPRESS
+            or (isinstance(value, (str, list, tuple)) and len(value) == 0))
+
+
 def test_every_option_has_help_with_its_default():
     problems = []
     for name, parser in _parsers(build_parser()):
@@ -23,8 +30,14 @@ def test_every_option_has_help_with_its_default():
             if not action.help or action.help == argparse.SUPPRESS:
                 problems.append(f"{what}: no help")
                 continue
-            has_default = action.default not in (None, False, [], argparse.SUPPRESS) and action.option_strings \
-                and not isinstance(action, argparse._StoreConstAction)
+            has_default = (action.option_strings and not _no_default(action.default)
+                           and not isinstance(action, argparse._StoreConstAction))
             if has_default and "default" not in action.help:
                 problems.append(f"{what}: default {action.default!r} not in its help")
     assert not problems, "\n".join(problems)
+
+
+def test_every_command_has_a_description():
+    missing = [name for name, parser in _parsers(build_parser()) if not parser.description]
+    assert not missing, "no description: " + ", ".join(missing)
+
