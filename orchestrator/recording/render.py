@@ -1,12 +1,14 @@
 """Replay video of recordings: the robot's boxes, footprints, support polygon, CoM, capture point, the push
 arrow and the plant time, drawn headless (matplotlib Agg) in an orthographic view that follows the robot.
 Several recordings play side by side on a common clock (each from its first robot frame); a recording that
-ended (a fall ends a trial) holds its last frame. GIF through Pillow, MP4 (H.264) through imageio-ffmpeg.
+ended (a fall ends a trial) holds its last frame. GIF through Pillow, MP4 (H.264) through imageio-ffmpeg; the
+frames drawn show as a progress bar on stderr (tqdm, on a terminal only).
 """
 
 from __future__ import annotations
 
 import re
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,6 +17,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import FancyArrowPatch
+from tqdm import tqdm
 
 from interfaces.robot import CONTROL_DT
 from orchestrator.recording.reader import Entity, RecordingError, read_recording, robot_frames
@@ -215,11 +218,13 @@ def render(recordings: list[Path], out: Path, fps: float = 25.0, width: int = 48
     out.parent.mkdir(parents=True, exist_ok=True)
 
     def frames():
-        for t in times:
-            for panel in panels:
-                panel.draw(t)
-            canvas.draw()
-            yield np.asarray(canvas.buffer_rgba())[:, :, :3].copy()
+        with tqdm(times, desc=f"rendering {out.name}", unit="frame", file=sys.stderr, dynamic_ncols=True,
+                  disable=None) as bar:  # disable=None: shown on a terminal only
+            for t in bar:
+                for panel in panels:
+                    panel.draw(t)
+                canvas.draw()
+                yield np.asarray(canvas.buffer_rgba())[:, :, :3].copy()
 
     if out.suffix.lower() == ".gif":
         _write_gif(out, frames(), fps)
