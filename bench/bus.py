@@ -22,6 +22,7 @@ import numpy as np
 
 from bench.relay import relay
 from interfaces import SensorFrame, decode, encode
+from orchestrator.arguments import positive_int
 from orchestrator.stack import BusClient, start_router, stop_pid_file
 from services.runtime import RuntimeConfig, Service
 
@@ -29,7 +30,7 @@ CHAIN = ("estimation", "analytic", "motion")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--ticks", type=int, default=2000, help="ticks to time")
+    parser.add_argument("--ticks", type=positive_int, default=2000, help="ticks to time")
     parser.add_argument("--port", type=int, default=7461, help="router port on 127.0.0.1 (a private router)")
 
 

@@ -33,6 +33,7 @@ import time
 from pathlib import Path
 
 from interfaces import MODES, mode_services
+from orchestrator.arguments import positive_float, positive_int
 
 SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP}
 CAMPAIGN = """
@@ -54,13 +55,13 @@ jitter = 0.4
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", choices=MODES, default="learned", help="controller mode of the campaign "
                         "(default %(default)s: all five services)")
-    parser.add_argument("--pushes", type=int, default=36, help="planned pushes (default %(default)s)")
-    parser.add_argument("--workers", type=int, default=1, help="parallel stacks; faults hit worker 0's")
+    parser.add_argument("--pushes", type=positive_int, default=36, help="planned pushes (default %(default)s)")
+    parser.add_argument("--workers", type=positive_int, default=1, help="parallel stacks; faults hit worker 0's")
     parser.add_argument("--targets", default="all", help="comma-separated: services of the mode and/or router "
                         "(default %(default)s: every service of the mode, then the router)")
     parser.add_argument("--faults", default="kill,stop", help="comma-separated: kill (SIGKILL), stop (SIGSTOP)")
-    parser.add_argument("--stop-s", type=float, default=3.0, help="s between SIGSTOP and SIGCONT")
-    parser.add_argument("--timeout", type=float, default=600.0, help="s for the whole run")
+    parser.add_argument("--stop-s", type=positive_float, default=3.0, help="s between SIGSTOP and SIGCONT")
+    parser.add_argument("--timeout", type=positive_float, default=600.0, help="s for the whole run")
 
 
 class _Detections(logging.Handler):

@@ -45,6 +45,7 @@ import time
 
 import numpy as np
 
+from orchestrator.arguments import non_negative_int, positive_float, positive_int
 from plant.sim.biped_sim import BipedSim, standing_pose
 from plant.sim.config import SimConfig
 from model.robot import sole_geometry
@@ -53,14 +54,14 @@ from services.motion.cpg import CPG, CPGParams
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--duration", type=float, default=30.0, help="trial length, s")
-    parser.add_argument("--seed", type=int, default=0, help="simulation seed")
+    parser.add_argument("--duration", type=positive_float, default=30.0, help="trial length, s")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="simulation seed")
     parser.add_argument("--pushes", default="1.0@10,1.0@20", help="'impulse N s@time s,...' ('' = none)")
-    parser.add_argument("--push-duration", type=float, default=0.1, help="push duration, s")
+    parser.add_argument("--push-duration", type=positive_float, default=0.1, help="push duration, s")
     parser.add_argument("--settle", type=float, default=None, help="metrics start, s (default stand + ramp)")
     parser.add_argument("--attitude", choices=("quaternion", "accelerometer"), default="quaternion",
                         help="EstimatorParams.attitude_source")
-    parser.add_argument("--updates", type=int, default=2000,
+    parser.add_argument("--updates", type=positive_int, default=2000,
                         help="updates timed on a fixed input (fixed_update_*; 0 = skip)")
 
 

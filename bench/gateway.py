@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from interfaces import Hold, JointTargets, Reset, RobotReset, SensorFrame, WalkCommand, encode, keys, mode_services
+from orchestrator.arguments import positive_float, positive_int
 from orchestrator.params import StackParams, service_env
 from orchestrator.stack import BusClient, LocalStack, StackDied
 from plant.gateway.protocol import pack, unpack
@@ -91,8 +92,9 @@ def _ms(x: float) -> float:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--duration", type=float, default=20.0, help="s of walking for the latency (default %(default)s)")
-    parser.add_argument("--trials", type=int, default=5, help="trials of each watchdog (default %(default)s)")
+    parser.add_argument("--duration", type=positive_float, default=20.0,
+                        help="s of walking for the latency (default %(default)s)")
+    parser.add_argument("--trials", type=positive_int, default=5, help="trials of each watchdog (default %(default)s)")
     parser.add_argument("--port", type=int, default=7465, help="router port on 127.0.0.1 (default %(default)s)")
 
 

@@ -27,18 +27,20 @@ import argparse
 import multiprocessing as mp
 import statistics
 
+from orchestrator.arguments import non_negative_int, positive_int
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--impulse", type=float, default=2.0, help="push impulse, N s (from behind, 0.1 s)")
-    parser.add_argument("--pushes", type=int, default=10, help="pushes (episodes) per seed")
-    parser.add_argument("--seeds", type=int, default=10, help="independent learners")
-    parser.add_argument("--first-seed", type=int, default=0, help="seed of the first run")
+    parser.add_argument("--pushes", type=positive_int, default=10, help="pushes (episodes) per seed")
+    parser.add_argument("--seeds", type=positive_int, default=10, help="independent learners")
+    parser.add_argument("--first-seed", type=non_negative_int, default=0, help="seed of the first run")
     parser.add_argument("--spread", type=float, default=0.9, help="push time range after 6 s, s")
     parser.add_argument("--mode", default="learned_only", choices=("learned_only", "learned", "open_loop", "analytic"),
                         help="controller mode")
     parser.add_argument("--quiet", type=float, default=0.0, help="then walk this long unpushed, s")
     parser.add_argument("--frozen", action="store_true", help="no learning during the quiet walk")
-    parser.add_argument("--jobs", type=int, default=1, help="processes (seeds in parallel)")
+    parser.add_argument("--jobs", type=positive_int, default=1, help="processes (seeds in parallel)")
     from orchestrator.params import add_params_argument
 
     add_params_argument(parser)

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from interfaces import StateEstimate, StepEvent, WalkCommand
+from orchestrator.arguments import positive_int
 from services.learning.gradient import StepEnd
 from services.learning.learner import LearnerParams, WalkLearner, features
 from services.learning.service import LearningNode, UpdateJob, update_worker
@@ -32,9 +33,9 @@ from services.learning.store import ModelStore
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--ticks", type=int, default=3000, help="queries per measurement")
-    parser.add_argument("--samples-per-step", type=int, default=2, help="learner updates per step")
-    parser.add_argument("--steps", type=int, default=100_000, help="step updates of the long stream")
+    parser.add_argument("--ticks", type=positive_int, default=3000, help="queries per measurement")
+    parser.add_argument("--samples-per-step", type=positive_int, default=2, help="learner updates per step")
+    parser.add_argument("--steps", type=positive_int, default=100_000, help="step updates of the long stream")
 
 
 def _state(rng: np.random.Generator, tick: int) -> StateEstimate:

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from orchestrator.arguments import non_negative_int, positive_int
 from services.learning.lwpr import LWPR
 
 CROSS_PARAMS = {"init_D": 50.0, "init_alpha": 250.0, "w_gen": 0.2}
@@ -52,9 +53,9 @@ def five_d(X: np.ndarray) -> np.ndarray:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--samples", type=int, default=20_000, help="training samples (one pass)")
-    parser.add_argument("--stream", type=int, default=100_000, help="length of the update-latency stream")
-    parser.add_argument("--seed", type=int, default=0, help="random seed of the data")
+    parser.add_argument("--samples", type=positive_int, default=20_000, help="training samples (one pass)")
+    parser.add_argument("--stream", type=positive_int, default=100_000, help="length of the update-latency stream")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="random seed of the data")
     parser.add_argument("--reference", type=Path, default=os.environ.get("BIPED_LWPR_REFERENCE"), metavar="SRC",
                         help="a checkout of the C LWPR (github.com/ipab-slmc/lwpr): build it outside the repository "
                              "and compare on the same data in this run (default BIPED_LWPR_REFERENCE)")

@@ -34,6 +34,7 @@ from multiprocessing import Pool
 import numpy as np
 
 from orchestrator import gait_metrics
+from orchestrator.arguments import non_negative_int, positive_float, positive_int
 from orchestrator.params import StackParams, add_params_argument, params_from_args, to_builtins
 from orchestrator.trial import PushSpec
 
@@ -43,12 +44,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="controller mode")
     parser.add_argument("--impulses", default="0.5,1,1.5,2,2.5,3,3.5,4,5",
                         help="comma-separated impulses, N s (default %(default)s)")
-    parser.add_argument("--pushes-per-impulse", type=int, default=20, help="pushes (trials) per impulse")
-    parser.add_argument("--seed", type=int, default=0, help="first episode seed / push-time seed")
-    parser.add_argument("--duration-after", type=float, default=3.0, help="s to survive after the push")
+    parser.add_argument("--pushes-per-impulse", type=positive_int, default=20, help="pushes (trials) per impulse")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="first episode seed / push-time seed")
+    parser.add_argument("--duration-after", type=positive_float, default=3.0, help="s to survive after the push")
     parser.add_argument("--push-from", type=float, default=6.0, help="push time window start, s (1 s wide)")
     parser.add_argument("--step-x", type=float, default=0.0, help="commanded sagittal step size, m")
-    parser.add_argument("--workers", type=int, default=2, help="processes (at most 2)")
+    parser.add_argument("--workers", type=positive_int, default=2, help="processes (at most 2)")
     add_params_argument(parser)
 
 

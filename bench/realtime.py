@@ -37,6 +37,7 @@ import zenoh
 
 from interfaces import FallEvent, GroundTruth, PushApplied, keys, mode_services
 from interfaces.robot import CONTROL_DT
+from orchestrator.arguments import non_negative_int, positive_float
 from orchestrator.link import Liveliness, RobotLink
 from orchestrator.params import StackParams, service_env, to_builtins
 from orchestrator.stack import BusClient, LocalStack, StackDied
@@ -125,13 +126,16 @@ def _pct(a: np.ndarray, q: float) -> float | None:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--duration", type=float, default=60.0, help="wall time of the run, s (default %(default)s)")
-    parser.add_argument("--impulse", type=float, default=1.5, help="push impulse from behind, N s (default %(default)s)")
-    parser.add_argument("--push-every", type=float, default=10.0, help="s between pushes (default %(default)s)")
+    parser.add_argument("--duration", type=positive_float, default=60.0,
+                        help="wall time of the run, s (default %(default)s)")
+    parser.add_argument("--impulse", type=float, default=1.5,
+                        help="push impulse from behind, N s (default %(default)s)")
+    parser.add_argument("--push-every", type=positive_float, default=10.0,
+                        help="s between pushes (default %(default)s)")
     parser.add_argument("--links", choices=LINKS, default=None,
                         help="Zenoh links of the services (default BIPED_ZENOH_LINKS or router)")
     parser.add_argument("--port", type=int, default=7463, help="router port on 127.0.0.1 (default %(default)s)")
-    parser.add_argument("--seed", type=int, default=0, help="the plant's noise seed (default %(default)s)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="the plant's noise seed (default %(default)s)")
 
 
 def run(args: argparse.Namespace) -> dict:

@@ -14,12 +14,14 @@ import tempfile
 import time
 from pathlib import Path
 
+from orchestrator.arguments import positive_float, positive_int
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--duration", type=float, default=10.0, help="plant time of the trial, s")
-    parser.add_argument("--panels", type=int, default=2, help="panels side by side (the recording repeated)")
+    parser.add_argument("--duration", type=positive_float, default=10.0, help="plant time of the trial, s")
+    parser.add_argument("--panels", type=positive_int, default=2, help="panels side by side (the recording repeated)")
     parser.add_argument("--width", type=int, default=480, help="width of one panel, px")
-    parser.add_argument("--fps", type=float, default=25.0, help="video frames per second")
+    parser.add_argument("--fps", type=positive_float, default=25.0, help="video frames per second")
 
 
 def run(args: argparse.Namespace) -> dict:

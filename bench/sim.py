@@ -14,13 +14,14 @@ import os
 import time
 
 from interfaces import MODES
+from orchestrator.arguments import positive_float
 from orchestrator.trial import run_trial
 from plant.sim.biped_sim import BipedSim, standing_pose
 from services.runtime.config import LINKS, RuntimeConfig
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seconds", type=float, default=20.0, help="simulated time of each measurement, s")
+    parser.add_argument("--seconds", type=positive_float, default=20.0, help="simulated time of each measurement, s")
     parser.add_argument("--mode", choices=MODES, default="open_loop", help="controller stack of the loop")
     parser.add_argument("--links", choices=LINKS, default=None,
                         help="Zenoh links of the services (default BIPED_ZENOH_LINKS or router)")

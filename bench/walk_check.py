@@ -26,16 +26,18 @@ from multiprocessing import Pool
 import numpy as np
 
 from orchestrator import gait_metrics
+from orchestrator.arguments import positive_float, positive_int
 from orchestrator.params import StackParams, add_params_argument, params_from_args, to_builtins
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modes", default="analytic", help="comma-separated modes (default %(default)s)")
-    parser.add_argument("--seeds", type=int, default=10, help="in-place seeds 0..N-1")
-    parser.add_argument("--duration", type=float, default=60.0, help="in-place episode length, s")
+    parser.add_argument("--seeds", type=positive_int, default=10, help="in-place seeds 0..N-1")
+    parser.add_argument("--duration", type=positive_float, default=60.0, help="in-place episode length, s")
     parser.add_argument("--step-sizes", default="0.03,0.06", help="forward step sizes, m ('' = none)")
     parser.add_argument("--forward-seeds", type=int, default=3, help="seeds of the forward-walking trials")
-    parser.add_argument("--forward-duration", type=float, default=20.0, help="plant time of a forward trial, s")
-    parser.add_argument("--workers", type=int, default=2, help="processes (at most 2)")
+    parser.add_argument("--forward-duration", type=positive_float, default=20.0,
+                        help="plant time of a forward trial, s")
+    parser.add_argument("--workers", type=positive_int, default=2, help="processes (at most 2)")
     add_params_argument(parser)
 
 

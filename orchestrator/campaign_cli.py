@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from orchestrator import campaign as campaign_file
+from orchestrator.arguments import positive_int
 from orchestrator.results import DB_NAME, ResultStore, ResultStoreError, verify
 
 RUNS = Path("runs")  # the default output folders: runs/<campaign name>
@@ -21,7 +22,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     run = sub.add_parser("run", help="run a campaign file, then write its report")
     run.add_argument("file", type=Path, help="campaign file (TOML), e.g. campaigns/quick.toml")
     run.add_argument("--out", type=Path, help="output folder (default runs/<name>)")
-    run.add_argument("--workers", type=int, help="parallel stacks (default: the file's)")
+    run.add_argument("--workers", type=positive_int, help="parallel stacks (default: the file's)")
     run.add_argument("--resume", action="store_true", help="continue the campaign stored in --out")
     run.add_argument("--modes", nargs="+", metavar="MODE",
                      help="run only these of the file's modes now (the others can follow with --resume)")

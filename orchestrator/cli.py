@@ -14,6 +14,8 @@ import importlib
 import json
 import sys
 
+from orchestrator.arguments import UsageError
+
 #: command name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "router": ("orchestrator.commands.router", "run a Zenoh router on the configured endpoint"),
@@ -91,11 +93,26 @@ def print_result(result: dict, as_json: bool) -> None:
             print(f"{key}: {value}")
 
 
+def usage_line(prog: str, message: str) -> str:
+    """The one line of a usage error: what, where, and where to read more."""
+    return f"{prog}: {message} (see {prog} --help)"
+
+
 class OneLineErrors(argparse.ArgumentParser):
-    """An ArgumentParser whose usage errors are one line (what, where, and where to read more), exit code 2."""
+    """An ArgumentParser whose usage errors are one line (``usage_line``), exit code 2."""
 
     def error(self, message: str):
-        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+        self.exit(2, usage_line(self.prog, message) + "\n")
+
+
+def name_commands(parser: argparse.ArgumentParser) -> None:
+    """Make ``args._prog`` the prog of the innermost (sub-)command parsed, e.g. "biped bench lwpr": the name
+    its messages start with."""
+    parser.set_defaults(_prog=parser.prog)
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                name_commands(sub)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -103,16 +120,24 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     add_lazy_subcommands(sub, COMMANDS, "_module")
     complete_help(parser)
+    name_commands(parser)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args, unrecognized = build_parser().parse_known_args(argv)
+    if unrecognized:  # named here, not by parse_args: that names `biped`, not the sub-command they follow
+        print(usage_line(args._prog, f"unrecognized arguments: {' '.join(unrecognized)}"), file=sys.stderr)
+        return 2
     missing = getattr(args, "_missing", None)
     if missing:
-        print(f"biped: {missing}", file=sys.stderr)
+        print(f"{args._prog}: {missing}", file=sys.stderr)
         return 2
-    return int(importlib.import_module(args._module).main(args) or 0)
+    try:
+        return int(importlib.import_module(args._module).main(args) or 0)
+    except UsageError as exc:
+        print(f"{args._prog}: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

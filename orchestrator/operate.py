@@ -26,6 +26,7 @@ import zenoh
 
 from interfaces import MODES, GroundTruth, PushApplied, WalkCommand
 from interfaces.robot import CONTROL_DT
+from orchestrator.arguments import non_negative_int, positive_float
 from orchestrator.link import RobotLink
 from services.runtime import health
 from services.runtime.config import RuntimeConfig
@@ -38,7 +39,8 @@ class OperateError(RuntimeError):
 
 def configure_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default=None, help="robot namespace (default BIPED_ROBOT or r0)")
-    parser.add_argument("--timeout", type=float, default=10.0, help="s to wait for the stack (default %(default)s)")
+    parser.add_argument("--timeout", type=positive_float, default=10.0,
+                        help="s to wait for the stack (default %(default)s)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -55,13 +57,15 @@ def configure_push(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("impulse", type=float, help="impulse, N s")
     parser.add_argument("--direction", type=float, nargs=2, default=[1.0, 0.0], metavar=("X", "Y"),
                         help="world direction (default 1 0: from behind)")
-    parser.add_argument("--duration", type=float, default=0.1, help="s the force lasts (default %(default)s)")
-    parser.add_argument("--lead", type=float, default=0.2, help="s after the plant's current tick (default %(default)s)")
+    parser.add_argument("--duration", type=positive_float, default=0.1, help="s the force lasts (default %(default)s)")
+    parser.add_argument("--lead", type=float, default=0.2,
+                        help="s after the plant's current tick (default %(default)s)")
 
 
 def configure_reset(parser: argparse.ArgumentParser) -> None:
     configure_common(parser)
-    parser.add_argument("--seed", type=int, default=0, help="noise seed of the new episode (default %(default)s)")
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="noise seed of the new episode (default %(default)s)")
 
 
 class Operator:

@@ -22,6 +22,7 @@ from pathlib import Path
 import msgspec
 
 from interfaces.params import Params
+from orchestrator.arguments import UsageError
 from plant.sim.config import SimConfig
 from services.analytic.capture_step import CaptureStepParams
 from services.estimation.estimator import EstimatorParams
@@ -92,8 +93,8 @@ def add_params_argument(parser) -> None:
 
 
 def params_from_args(args, *layers: dict) -> StackParams:
-    """The tree of ``layers`` plus ``args.params``; a bad value exits with one line naming it."""
+    """The tree of ``layers`` plus ``args.params``; a bad value is a UsageError (one line naming it, exit 2)."""
     try:
         return resolve(*layers, overrides(args.params) if args.params else {})
     except ParamsError as exc:
-        raise SystemExit(f"biped: {exc}") from None
+        raise UsageError(str(exc)) from None

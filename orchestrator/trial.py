@@ -36,6 +36,7 @@ import zenoh
 from interfaces import MODES, FallEvent, GroundTruth, SensorFrame, StepEvent, mode_services
 from interfaces.robot import CONTROL_DT
 from orchestrator import gait_metrics
+from orchestrator.arguments import non_negative_int, positive_float
 from orchestrator.link import Liveliness, RobotLink
 from orchestrator.params import StackParams, service_env
 from orchestrator.protocol import until_fall
@@ -246,12 +247,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     from orchestrator.params import add_params_argument
 
     parser.add_argument("--mode", choices=MODES, default="open_loop", help="controller mode (default %(default)s)")
-    parser.add_argument("--duration", type=float, default=20.0, help="plant time, s (default %(default)s)")
+    parser.add_argument("--duration", type=positive_float, default=20.0, help="plant time, s (default %(default)s)")
     parser.add_argument("--step-size", type=float, default=0.0,
                         help="commanded sagittal step size, m/step (default %(default)s)")
     parser.add_argument("--push", type=PushSpec.parse, action="append", default=[], metavar="J@T",
                         help="push of J N s from behind at T s (repeatable; J@T:DX,DY for a direction)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the plant's noise (default %(default)s)")
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="seed of the plant's noise (default %(default)s)")
     parser.add_argument("--record", type=Path, metavar="FILE.rrd",
                         help="write the trial's recording (Rerun .rrd: robot, footsteps, push, time series)")
     parser.add_argument("--health", action="store_true", help="add each service's handler p99 (ms) and deadline misses")

@@ -21,6 +21,16 @@ def biped(*argv: str, cwd: Path = REPO, env: dict | None = None) -> subprocess.C
     (["demo", "--resume"], "biped demo: --resume: no earlier demo in runs/demo/"),
     (["trial", "--push", "3@"], "push '3@': expected IMPULSE@TIME"),
     (["campaign", "run", "nonexistent.toml"], "nonexistent.toml"),
+    (["trial", "--params", "{bad"], "biped trial: --params: not JSON"),
+    (["trial", "--params", "/nonexistent.toml"], "biped trial: --params: /nonexistent.toml: not a JSON object and not"),
+    (["params", "--params", "{bad"], "biped params: --params: not JSON"),
+    (["bench", "push_sweep", "--params", '{"nosuch": {}}'], "biped bench push_sweep: --params: unknown sections"),
+    (["trial", "--duration", "-1"], "biped trial: argument --duration: '-1': expected a number > 0"),
+    (["trial", "--seed", "-1"], "biped trial: argument --seed: '-1': expected a whole number >= 0"),
+    (["campaign", "run", "campaigns/quick.toml", "--workers", "0"],
+     "biped campaign run: argument --workers: '0': expected a whole number > 0"),
+    (["demo", "--bogus"], "biped demo: unrecognized arguments: --bogus"),
+    (["bench", "lwpr", "--bogus"], "biped bench lwpr: unrecognized arguments: --bogus"),
 ])
 def test_user_errors_are_one_line_with_exit_code_2(argv, needle, tmp_path):
     r = biped(*argv, cwd=tmp_path, env={"BIPED_ZENOH_CONNECT": "tcp/127.0.0.1:1"})

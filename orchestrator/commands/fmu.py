@@ -21,6 +21,8 @@ import argparse
 import json
 import sys
 
+from orchestrator.arguments import non_negative_int, positive_float
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="fmu_command", metavar="SUBCOMMAND", required=True)
@@ -42,13 +44,14 @@ def _configure_cosim(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--out", default=None, help="FMU path (default: dist/PendulumCart.fmu)")
     p.add_argument("--no-build", action="store_true", help="do not (re)build, use the file as it is")
-    p.add_argument("--duration", type=float, default=d.duration, help=f"s of walking from reset (default {d.duration:g})")
+    p.add_argument("--duration", type=positive_float, default=d.duration,
+                   help=f"s of walking from reset (default {d.duration:g})")
     p.add_argument("--push", type=PushSpec.parse, default=None, metavar="J@T",
                    help="push of J N s from behind at T s (J@T:DX,DY for a direction; default none)")
-    p.add_argument("--seed", type=int, default=d.seed, help="seed of the simulated plant's noise")
+    p.add_argument("--seed", type=non_negative_int, default=d.seed, help="seed of the simulated plant's noise")
     p.add_argument("--input", choices=INPUTS, default=d.input,
                    help="point whose horizontal acceleration drives the cart (default support)")
-    p.add_argument("--l", type=float, default=d.l, help=f"FMU pendulum length, m (default {d.l:g})")
+    p.add_argument("--l", type=positive_float, default=d.l, help=f"FMU pendulum length, m (default {d.l:g})")
     p.add_argument("--d", type=float, default=d.d, help=f"FMU hinge damping, N m s/rad (default {d.d:g})")
     p.add_argument("--start", type=float, default=d.start, help=f"s at which the FMU starts (default {d.start:g})")
     p.add_argument("--pitch-offset", type=float, default=d.pitch_offset,

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 
+from orchestrator.arguments import positive_float
 from orchestrator.stack import SERVICES
 from services.runtime.config import RuntimeConfig
 from services.runtime.health import check
@@ -14,7 +15,8 @@ from services.runtime.health import check
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("name", choices=sorted(SERVICES), help="service to check")
     parser.add_argument("--robot", default=None, help="robot namespace (default BIPED_ROBOT or r0)")
-    parser.add_argument("--timeout", type=float, default=2.0, help="s to wait for the answer (default %(default)s)")
+    parser.add_argument("--timeout", type=positive_float, default=2.0,
+                        help="s to wait for the answer (default %(default)s)")
 
 
 def main(args: argparse.Namespace) -> int:

@@ -9,13 +9,17 @@ import json
 import sys
 from pathlib import Path
 
+from orchestrator.arguments import positive_float
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recordings", nargs="+", type=Path, metavar="FILE.rrd", help="recordings, one panel each")
     parser.add_argument("--out", type=Path, required=True, metavar="OUT", help="video to write: .gif or .mp4")
-    parser.add_argument("--fps", type=float, default=25.0, help="video frames per second (default %(default)s)")
+    parser.add_argument("--fps", type=positive_float, default=25.0,
+                        help="video frames per second (default %(default)s)")
     parser.add_argument("--width", type=int, default=480, help="width of one panel, px (default %(default)s)")
-    parser.add_argument("--speed", type=float, default=1.0, help="playback speed, x real time (default %(default)s)")
+    parser.add_argument("--speed", type=positive_float, default=1.0,
+                        help="playback speed, x real time (default %(default)s)")
     parser.add_argument("--start", type=float, default=0.0,
                         help="start, s of plant time after each recording's first frame (default %(default)s)")
     parser.add_argument("--end", type=float, default=None, help="end, s of plant time (default: the longest's end)")
@@ -36,8 +40,8 @@ def main(args: argparse.Namespace) -> int:
         if not path.is_file():
             print(f"biped replay: {path}: no such file", file=sys.stderr)
             return 2
-    if args.fps <= 0 or args.width < 64 or args.speed <= 0:
-        print("biped replay: --fps and --speed must be positive and --width at least 64 px", file=sys.stderr)
+    if args.width < 64:
+        print(f"biped replay: --width {args.width}: give at least 64 px", file=sys.stderr)
         return 2
     try:
         result = render(args.recordings, args.out, args.fps, args.width, args.speed, args.start, args.end)

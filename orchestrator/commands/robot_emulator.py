@@ -13,6 +13,7 @@ import logging
 import signal
 import sys
 
+from orchestrator.arguments import non_negative_int, positive_float
 from orchestrator.params import add_params_argument, params_from_args
 from plant.emulator import FirmwareConfig, run
 from plant.gateway.core import address
@@ -23,14 +24,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="the gateway's UDP address (BIPED_GATEWAY_LISTEN of its plant; default %(default)s)")
     parser.add_argument("--listen", default="127.0.0.1:7601", metavar="HOST:PORT",
                         help="the robot's own UDP address (default %(default)s)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the body's noise (default %(default)s)")
-    parser.add_argument("--watchdog", type=float, default=FirmwareConfig.watchdog, metavar="S",
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="seed of the body's noise (default %(default)s)")
+    parser.add_argument("--watchdog", type=positive_float, default=FirmwareConfig.watchdog, metavar="S",
                         help="s without JointTargets before the firmware holds by itself (default %(default)s)")
     parser.add_argument("--no-pusher", action="store_true",
                         help="no push device: Push datagrams are counted and ignored, as on most robots")
     parser.add_argument("--no-truth", action="store_true",
                         help="send no GroundTruth (a robot without motion capture: campaigns cannot measure it)")
-    parser.add_argument("--duration", type=float, default=None, metavar="S",
+    parser.add_argument("--duration", type=positive_float, default=None, metavar="S",
                         help="stop after this many s of wall time (default: until Ctrl-C)")
     add_params_argument(parser)
 
@@ -41,9 +43,6 @@ def main(args: argparse.Namespace) -> int:
         gateway, listen = address(args.gateway), address(args.listen)
     except ValueError as exc:
         print(f"biped robot-emulator: --gateway/--listen: {exc}", file=sys.stderr)
-        return 2
-    if not args.watchdog > 0:
-        print(f"biped robot-emulator: --watchdog: {args.watchdog} is not a positive number of seconds", file=sys.stderr)
         return 2
     sim = params_from_args(args).sim
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # stop as on Ctrl-C: the counters are printed

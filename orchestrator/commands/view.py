@@ -21,6 +21,7 @@ from pathlib import Path
 
 import zenoh
 
+from orchestrator.arguments import positive_float
 from orchestrator.stack import endpoint_reachable
 from services.runtime.config import RuntimeConfig
 from services.runtime.security import CredentialsError, one_line
@@ -36,7 +37,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                      help="serve it over gRPC for `rerun --connect` (default port %(const)s)")
     out.add_argument("--connect", metavar="URL", help="stream to a running viewer, e.g. rerun+http://host:9876/proxy")
     out.add_argument("--spawn", action="store_true", help="start the Rerun viewer here (default when a display exists)")
-    parser.add_argument("--duration", type=float, default=None,
+    parser.add_argument("--duration", type=positive_float, default=None,
                         help="stop after this many s of wall time (default: until Ctrl-C)")
 
 
@@ -52,9 +53,6 @@ def main(args: argparse.Namespace) -> int:
     if spawn and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         print("biped view: no display to start the viewer on: use --save FILE.rrd, --serve or --connect URL",
               file=sys.stderr)
-        return 2
-    if args.duration is not None and args.duration <= 0:
-        print(f"biped view: --duration {args.duration}: give a positive number of seconds", file=sys.stderr)
         return 2
     config = RuntimeConfig.from_env(robot=args.robot)
     if not endpoint_reachable(config.endpoints[0]):
