@@ -3,8 +3,10 @@ rendered to GIF and MP4, a live view of a running stack, a campaign's recorded p
 
 from __future__ import annotations
 
+import json
 import os
 import re
+import socket
 import subprocess
 import sys
 import time
@@ -18,7 +20,10 @@ from orchestrator.recording.reader import read_recording, robot_frames
 from orchestrator.recording.render import render
 from orchestrator.trial import PushSpec, run_trial
 
+from conftest import free_port
+
 REPO = Path(__file__).resolve().parents[1]
+SERVE_EXIT_S = 3.0  # s `biped view --serve` may take to close and exit after its --duration
 pytestmark = pytest.mark.integration
 
 #: the entities every recording of a stack with estimation, analytic and learning holds
@@ -111,6 +116,7 @@ def test_view_follows_a_running_stack_and_saves_it(bus, tmp_path):
         out = tmp_path / "live.rrd"
         r = biped("view", "--robot", config.robot, "--save", str(out), "--duration", "3", env=env)
         assert r.returncode == 0, r.stderr
+        _serves_while_running_and_exits_after_its_duration(config.robot, env, duration=2.0)
         assert biped("walk", "--robot", config.robot, "--mode", "open_loop", env=env).returncode == 0
         assert biped("push", "--robot", config.robot, "6.0", env=env).returncode == 0
         time.sleep(1.5)  # the push fells the robot
@@ -126,6 +132,34 @@ def test_view_follows_a_running_stack_and_saves_it(bus, tmp_path):
     assert "motion: mode open_loop, step size [0.0, 0.0, 0.0] m/step, learning on" in logs["motion"]
     assert re.search(r"push \d+ applied at tick \d+: 6.00 N s", logs["plant"]), logs["plant"]
     assert "fall at tick" in logs["plant"], logs["plant"]
+
+
+def _serves_while_running_and_exits_after_its_duration(robot: str, env: dict, duration: float) -> None:
+    """`biped view --serve PORT --duration S` accepts TCP connections on PORT while it runs, and exits with code 0
+    at most SERVE_EXIT_S after S s from when it first accepted one."""
+    port = free_port()
+    served = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "view", "--robot", robot, "--serve", str(port),
+                               "--duration", str(duration)], env=env, cwd=REPO, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30.0
+        while served.poll() is None and time.monotonic() < deadline:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+                break
+            except OSError:
+                time.sleep(0.05)
+        listening = time.monotonic()
+        assert served.poll() is None, f"view --serve ended before it listened on {port}: {served.stderr.read()}"
+        assert time.monotonic() < deadline, f"view --serve did not listen on {port} in 30 s"
+        stdout, stderr = served.communicate(timeout=duration + 30.0)
+    finally:
+        served.kill()
+    exit_s = time.monotonic() - listening
+    assert served.returncode == 0, stderr
+    assert f"rerun --connect rerun+http://127.0.0.1:{port}/proxy" in stderr, stderr
+    assert json.loads(stdout)["frames"] > 0, stdout
+    assert exit_s <= duration + SERVE_EXIT_S, f"exited {exit_s:.1f} s after it listened, for --duration {duration}"
 
 
 def test_view_errors_are_one_line(tmp_path):
