@@ -14,6 +14,8 @@ import importlib
 import json
 import sys
 
+from orchestrator.arguments import UsageError
+
 #: command name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "router": ("orchestrator.commands.router", "run a Zenoh router on the configured endpoint"),
@@ -58,16 +60,27 @@ def add_lazy_subcommands(sub: argparse._SubParsersAction, table: dict[str, tuple
     return parsers
 
 
-def show_defaults(parser: argparse.ArgumentParser) -> None:
-    """Append its default to the help of every option of ``parser`` (and of its sub-commands) that has one and
-    does not say it already."""
+def states_a_default(action: argparse.Action) -> bool:
+    """Whether ``action`` is an option with a value default worth stating: not a flag, and not None, False,
+    suppressed or empty (0 and 0.0 are defaults)."""
+    default = action.default
+    no_default = (default is None or default is False or default is argparse.SUPPRESS
+                  or (isinstance(default, (str, list, tuple)) and len(default) == 0))
+    return bool(action.option_strings) and not no_default and not isinstance(action, argparse._StoreConstAction)
+
+
+def complete_help(parser: argparse.ArgumentParser) -> None:
+    """Complete the help of ``parser`` and of its sub-commands: a sub-command without a description gets its
+    one-line help as one; an option that states a default its help does not mention gets " (default ...)"."""
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
-            for sub in action.choices.values():
-                show_defaults(sub)
-        elif (action.option_strings and action.help and action.help != argparse.SUPPRESS
-              and action.default not in (None, False, [], argparse.SUPPRESS)
-              and not isinstance(action, argparse._StoreConstAction) and "default" not in action.help):
+            for choice in action._choices_actions:
+                sub = action.choices[choice.dest]
+                if sub.description is None:
+                    sub.description = choice.help
+                complete_help(sub)
+        elif (states_a_default(action) and action.help and action.help != argparse.SUPPRESS
+              and "default" not in action.help):
             action.help += " (default %(default)s)"
 
 
@@ -80,28 +93,51 @@ def print_result(result: dict, as_json: bool) -> None:
             print(f"{key}: {value}")
 
 
+def usage_line(prog: str, message: str) -> str:
+    """The one line of a usage error: what, where, and where to read more."""
+    return f"{prog}: {message} (see {prog} --help)"
+
+
 class OneLineErrors(argparse.ArgumentParser):
-    """An ArgumentParser whose usage errors are one line (what, where, and where to read more), exit code 2."""
+    """An ArgumentParser whose usage errors are one line (``usage_line``), exit code 2."""
 
     def error(self, message: str):
-        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+        self.exit(2, usage_line(self.prog, message) + "\n")
+
+
+def name_commands(parser: argparse.ArgumentParser) -> None:
+    """Make ``args._prog`` the prog of the innermost (sub-)command parsed, e.g. "biped bench lwpr": the name
+    its messages start with."""
+    parser.set_defaults(_prog=parser.prog)
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                name_commands(sub)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineErrors(prog="biped", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     add_lazy_subcommands(sub, COMMANDS, "_module")
-    show_defaults(parser)
+    complete_help(parser)
+    name_commands(parser)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args, unrecognized = build_parser().parse_known_args(argv)
+    if unrecognized:  # named here, not by parse_args: that names `biped`, not the sub-command they follow
+        print(usage_line(args._prog, f"unrecognized arguments: {' '.join(unrecognized)}"), file=sys.stderr)
+        return 2
     missing = getattr(args, "_missing", None)
     if missing:
-        print(f"biped: {missing}", file=sys.stderr)
+        print(f"{args._prog}: {missing}", file=sys.stderr)
         return 2
-    return int(importlib.import_module(args._module).main(args) or 0)
+    try:
+        return int(importlib.import_module(args._module).main(args) or 0)
+    except UsageError as exc:
+        print(f"{args._prog}: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
