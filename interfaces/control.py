@@ -80,9 +80,11 @@ class LearnedOffsets(Message, kw_only=True):
 
     d_step   offset added to the footstep (x, y), m
     d_time   offset added to the step timing, s
+    d_ankle  offset added to the support ankle's pitch target (a self-exploration burst), rad
     n_updates  number of model updates so far (0 = untrained)
     """
 
     d_step: vector(2, -0.5, 0.5, "m")
     d_time: bounded(-2.0, 2.0, "s") = 0.0
+    d_ankle: bounded(-0.5, 0.5, "rad") = 0.0
     n_updates: Count = 0

@@ -319,20 +319,29 @@ def test_a_learning_run_explores_first_then_meets_its_pushes_frozen(tmp_path, ti
 
 
 @pytest.mark.integration
-def test_an_exploring_campaign_stores_its_exploration_and_reports_it(tmp_path, tiny_campaign):
-    path, out = tiny_campaign(**EXPLORING), tmp_path / "out"
-    done = subprocess.run([sys.executable, "-m", "orchestrator.cli", "campaign", "run", str(path), "--out", str(out),
-                           "--in-process"], capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stdout + done.stderr
-    con = sqlite3.connect(out / "results.sqlite")
-    trials = con.execute("SELECT mode, repeat, walked, fell, discarded FROM explorations ORDER BY id").fetchall()
-    assert con.execute("SELECT count(*), min(valid) FROM pushes").fetchone() == (2, 1)
-    con.close()
-    assert [t[:2] for t in trials] == [("learned_only", 0)] * 2 and all(t[4] is None for t in trials)
-    assert sum(t[2] for t in trials) == pytest.approx(12.0, abs=0.02) or any(t[3] for t in trials)
-    report = (out / "report.md").read_text()
-    assert "## Self-exploration before the first push" in report and "frozen" in report
-    assert f"| learned_only | 1 | 2 | {sum(t[2] for t in trials) / 60:.1f} | {sum(t[3] for t in trials)} |" in report
+def test_an_exploring_campaign_stores_its_exploration_and_reports_it(tmp_path, private_config, tiny_campaign):
+    """The services and the in-process chain explore alike: the same exploration trials, the same pushes."""
+    path, stored = tiny_campaign(**EXPLORING), {}
+    for run, extra in (("services", ()), ("inproc", ("--in-process",))):
+        out = tmp_path / run
+        done = subprocess.run([sys.executable, "-m", "orchestrator.cli", "campaign", "run", str(path), "--out",
+                               str(out), *extra], capture_output=True, text=True, timeout=300,
+                              env=campaign_env(private_config, tmp_path / run))
+        assert done.returncode == 0, done.stdout + done.stderr
+        assert "1 learning runs explore 12 s first" in done.stdout
+        con = sqlite3.connect(out / "results.sqlite")
+        trials = con.execute("SELECT mode, repeat, walked, fell, discarded FROM explorations ORDER BY id").fetchall()
+        pushes = con.execute("SELECT push_index, valid, fell, time_to_fall, max_tilt, step_sizes FROM pushes "
+                             "ORDER BY push_index").fetchall()
+        con.close()
+        assert [t[:2] for t in trials] == [("learned_only", 0)] * 2 and all(t[4] is None for t in trials)
+        assert sum(t[2] for t in trials) == pytest.approx(12.0, abs=0.02) or any(t[3] for t in trials)
+        assert [p[:2] for p in pushes] == [(0, 1), (1, 1)]
+        report = (out / "report.md").read_text()
+        assert "## Self-exploration before the first push" in report and "frozen" in report
+        assert f"| learned_only | 1 | 2 | {sum(t[2] for t in trials) / 60:.1f} | {sum(t[3] for t in trials)} |" in report
+        stored[run] = (trials, pushes)
+    assert stored["services"] == stored["inproc"]
 
 
 @pytest.mark.parametrize("edit, reason", [

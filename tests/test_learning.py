@@ -411,3 +411,45 @@ def test_exploration_disturbs_every_nth_step_reproducibly_and_the_disturbed_step
     assert jobs[0] is not None and jobs[2] is not None and jobs[1] is None and jobs[3] is None
     node, offsets, _ = walk(learning=False)  # a frozen learner does not explore
     assert node.explored_steps == 0 and all(o.d_step == [0.0, 0.0] and o.d_time == 0.0 for o in offsets)
+
+
+def test_an_ankle_burst_pushes_the_robot_through_its_support_ankle_and_its_step_teaches():
+    """An ankle-only exploration: the burst is published as ``d_ankle`` for ``burst`` s from its drawn time
+    within the step, the motion node adds it to the support ankle's pitch target (within the URDF limits),
+    and the step teaches as a pushed step does."""
+    from msgspec.structs import replace
+
+    from interfaces import SensorFrame, WalkCommand
+    from interfaces.robot import JOINT_NAMES
+    from model.robot import joint_limits
+    from services.learning.learner import ExploreParams, exploration
+    from services.learning.service import LearningNode
+    from services.motion.service import MotionNode
+
+    p = LearnerParams(explore=ExploreParams(ankle=0.2, burst=0.1, every=2, start=1, seed=3))
+    node = LearningNode(p, WalkLearner(p).models)
+    cmd = WalkCommand(tick=0, t=0.0, mode="learned", learning=True)
+    for k in range(10):
+        node.tick(_state(k, time_in_step=0.01 * k), cmd)
+    assert node.step_job(_step_event(10), cmd) is not None
+    d = exploration(p.explore, 1, 1, p.nominal_step_time)
+    assert d.teaches and 0.0 <= d.burst_at <= p.nominal_step_time - 0.1 and 0.0 < abs(d.ankle) <= 0.2
+    burst = []
+    for k in range(45):
+        out = node.tick(replace(_state(10 + k, time_in_step=0.01 * k), support="right"), cmd)
+        burst.append(out.d_ankle)
+        assert out.d_step == [0.0, 0.0] and out.d_time == 0.0
+    on = [k for k, a in enumerate(burst) if a != 0.0]
+    assert len(on) in (10, 11) and all(burst[k] == d.ankle for k in on)
+    assert on[0] == pytest.approx(d.burst_at / 0.01, abs=1.0)
+    assert node.step_job(_step_event(55), cmd) is not None  # the bursted step teaches
+
+    motion = MotionNode()
+    frame = SensorFrame(tick=1, t=0.01, joint_pos=[0.0] * 12, joint_vel=[0.0] * 12, imu_quat=[1.0, 0.0, 0.0, 0.0],
+                        imu_gyro=[0.0] * 3, imu_acc=[0.0, 0.0, 9.81], episode=1)
+    plain = motion.tick(frame, cmd, offsets=out)
+    motion = MotionNode()
+    pushed = motion.tick(frame, cmd, offsets=replace(out, d_ankle=0.5))
+    i = JOINT_NAMES.index(f"{pushed.support[0]}_ankle_pitch")
+    assert pushed.positions[i] == min(plain.positions[i] + 0.5, joint_limits()["upper"][i])
+    assert [a for j, a in enumerate(pushed.positions) if j != i] == [a for j, a in enumerate(plain.positions) if j != i]

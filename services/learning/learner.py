@@ -46,7 +46,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Annotated, Literal
+from typing import Annotated, Literal, NamedTuple
 
 import msgspec
 import numpy as np
@@ -62,31 +62,56 @@ DIMENSIONS: tuple[Dimension, ...] = ("sagittal", "lateral", "timing")
 
 class ExploreParams(Params):
     """Self-exploration, the future work of Missura & Behnke: while it learns, the learner disturbs its own
-    walk. From the ``start``-th step of an episode, every ``every``-th step gets a random offset, each part
-    drawn uniformly in [-limit, limit] from (``seed``, episode, step): the step size (``step``, m), the outward
-    step width (``lateral``, m) and the step timing (``time``, s). The explored step teaches nothing (its
-    error is the learner's own choice); the steps after it, the robot's recovery, teach as any step does.
-    All limits 0 (the default): no exploration."""
+    walk. From the ``start``-th step of an episode, every ``every``-th step is disturbed, each part drawn
+    uniformly in [-limit, limit] from (``seed``, episode, step): offsets of the step size (``step``, m), the
+    outward step width (``lateral``, m) and the step timing (``time``, s), and a burst at the support ankle
+    (``ankle``, rad added to its pitch target for ``burst`` s from a time drawn uniformly in the first
+    ``nominal_step_time - burst`` s of the step): the robot pushes itself, as a push would, through the
+    ground. A step with a footstep or timing offset teaches nothing (its step error is the learner's own
+    choice), the steps after it, the robot's recovery, teach as any step does; a step with only a burst
+    teaches as a pushed step does. All limits 0 (the default): no exploration."""
 
     step: Annotated[float, msgspec.Meta(ge=0.0, le=0.15)] = 0.0  # m, sagittal footstep offset limit
     lateral: Annotated[float, msgspec.Meta(ge=0.0, le=0.1)] = 0.0  # m, outward footstep offset limit
     time: Annotated[float, msgspec.Meta(ge=0.0, le=0.2)] = 0.0  # s, step timing offset limit
+    ankle: Annotated[float, msgspec.Meta(ge=0.0, le=0.3)] = 0.0  # rad, support ankle pitch burst limit
+    burst: Annotated[float, msgspec.Meta(gt=0.0, le=0.4)] = 0.15  # s, length of an ankle burst
     every: Annotated[int, msgspec.Meta(ge=2, le=1000)] = 4  # steps from one explored step to the next
     start: Annotated[int, msgspec.Meta(ge=0, le=1000)] = 12  # steps of an episode before the first explored one
     seed: Annotated[int, msgspec.Meta(ge=0)] = 0
 
     @property
     def active(self) -> bool:
-        return self.step > 0.0 or self.lateral > 0.0 or self.time > 0.0
+        return self.step > 0.0 or self.lateral > 0.0 or self.time > 0.0 or self.ankle > 0.0
 
 
-def exploration(p: ExploreParams, episode: int, step: int) -> tuple[float, float, float] | None:
-    """The self-inflicted (dS_x m, dS_y outward m, dT s) of an episode's ``step``-th step (0 = the first), or
-    None for a step that is not explored."""
+class Disturbance(NamedTuple):
+    """What the learner does to one explored step (ExploreParams)."""
+
+    step_x: float  # m, added to the sagittal footstep
+    step_out: float  # m, added to the footstep outward
+    time: float  # s, added to the step timing
+    ankle: float  # rad, added to the support ankle's pitch target from burst_at for burst s
+    burst_at: float  # s after the step's start
+
+    @property
+    def teaches(self) -> bool:
+        """Whether the step still teaches: only a burst, no footstep or timing offset of the learner's own."""
+        return self.step_x == 0.0 and self.step_out == 0.0 and self.time == 0.0
+
+    def ankle_at(self, time_in_step: float, burst: float) -> float:
+        """The ankle burst (rad) at ``time_in_step`` s."""
+        return self.ankle if self.burst_at <= time_in_step < self.burst_at + burst else 0.0
+
+
+def exploration(p: ExploreParams, episode: int, step: int, nominal_step_time: float = 0.45) -> Disturbance | None:
+    """The self-inflicted disturbance of an episode's ``step``-th step (0 = the first), or None for a step
+    that is not explored."""
     if not p.active or step < p.start or (step - p.start) % p.every:
         return None
-    u = np.random.default_rng([p.seed, episode, step]).uniform(-1.0, 1.0, 3)
-    return float(u[0] * p.step), float(u[1] * p.lateral), float(u[2] * p.time)
+    u = np.random.default_rng([p.seed, episode, step]).uniform(-1.0, 1.0, 5)
+    return Disturbance(float(u[0] * p.step), float(u[1] * p.lateral), float(u[2] * p.time), float(u[3] * p.ankle),
+                       float((u[4] + 1.0) / 2.0 * max(nominal_step_time - p.burst, 0.0)))
 
 
 class LearnerParams(Params):
@@ -128,7 +153,7 @@ class Sample:
     outward: float  # +1 when the left foot swings, -1 when the right one does
     capture_x: float = 0.0  # m, estimated CoM capture point over the support foot (capture_input)
     capture_out: float = 0.0  # m, its outward component
-    explored: bool = False  # a tick of a step the learner disturbed itself (ExploreParams): teaches nothing
+    explored: bool = False  # a tick of a step whose footstep or timing the learner disturbed (ExploreParams)
 
 
 def all_finite(samples: list[Sample], *ends: G.StepEnd) -> bool:

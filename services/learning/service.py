@@ -45,8 +45,8 @@ from model import lipm
 from services.learning import gradient as G
 from interfaces.robot import CONTROL_DT
 from services.learning.lwpr import kernel
-from services.learning.learner import (LearnerParams, Sample, WalkLearner, com_angles, exploration, features,
-                                      query, update_delay_ticks)
+from services.learning.learner import (Disturbance, LearnerParams, Sample, WalkLearner, com_angles, exploration,
+                                      features, query, update_delay_ticks)
 from services.learning.store import ModelStore, ModelStoreError
 from services.runtime import RuntimeConfig, Service
 from services.runtime.command import startup_command
@@ -122,7 +122,7 @@ class LearningNode:
         self.sample_ticks: list[int] = []
         self.recent: collections.deque[StateEstimate] = collections.deque(maxlen=64)
         self.support, self.step_in_episode = "", -1  # the current step's support foot and its number (0 = first)
-        self.perturbation: tuple[float, float, float] | None = None  # this step's self-exploration offsets
+        self.perturbation: Disturbance | None = None  # what the learner does to the current step (exploring)
         self.explored_steps = 0  # steps the learner disturbed itself on (ExploreParams), in every episode
         self.late_updates = 0  # lockstep swaps not made at their due tick (worker stalled or died; event late)
         self._expected: collections.deque[tuple[int, int]] = collections.deque()  # (due tick, seq), in order
@@ -191,7 +191,8 @@ class LearningNode:
             self.perturbation = None
         elif e.support != self.support:
             self.support, self.step_in_episode = e.support, self.step_in_episode + 1
-            self.perturbation = exploration(self.params.explore, e.episode, self.step_in_episode) \
+            self.perturbation = exploration(self.params.explore, e.episode, self.step_in_episode,
+                                            self.params.nominal_step_time) \
                 if command.learning and command.mode in LEARNING_MODES and self.fallen_at is None else None
             self.explored_steps += self.perturbation is not None
         p = self.params
@@ -199,16 +200,18 @@ class LearningNode:
         capture = (float(lipm.capture_point(e.com[0], e.com_vel[0], p.gradient.C)),
                    float(lipm.capture_point(e.com[1], e.com_vel[1], p.gradient.C))) if p.capture_input else (0.0, 0.0)
         s = features(*angles, e.support, e.time_in_step, tuple(command.step_size), p, capture)
-        if self.perturbation is not None:
+        if self.perturbation is not None and not self.perturbation.teaches:
             s = dataclasses.replace(s, explored=True)
         self.samples.append(s)
         self.sample_ticks.append(e.tick)
         self.recent.append(e)
         dx, dy, dt = query(self.models, s, p)
+        ankle = 0.0
         if self.perturbation is not None:
-            ex, ey, et = self.perturbation
-            dx, dy, dt = dx + ex, dy + s.outward * ey, dt + et
-        return LearnedOffsets(tick=e.tick, t=e.t, d_step=[dx, dy], d_time=dt, n_updates=self.n_updates)
+            d = self.perturbation
+            dx, dy, dt = dx + d.step_x, dy + s.outward * d.step_out, dt + d.time
+            ankle = d.ankle_at(e.time_in_step, p.explore.burst)
+        return LearnedOffsets(tick=e.tick, t=e.t, d_step=[dx, dy], d_time=dt, d_ankle=ankle, n_updates=self.n_updates)
 
     def _take_samples(self, before_tick: int) -> list[Sample]:
         """Remove and return the samples of ticks before ``before_tick`` (a step's own ticks end just before
@@ -220,7 +223,7 @@ class LearningNode:
 
     def step_job(self, ev: StepEvent, command: WalkCommand) -> UpdateJob | None:
         """The update job of a finished step, or None when not learning, when the robot is already down, for
-        a step the learner disturbed itself (ExploreParams), or for a replayed StepEvent (the plant re-sends
+        a step whose footstep or timing the learner disturbed itself (ExploreParams), or for a replayed StepEvent (the plant re-sends
         a SensorFrame after RESEND_S without JointTargets, and the estimation service then replays its
         outputs of that tick)."""
         if ev.episode == self.episode and ev.tick <= self.last_step_tick:
@@ -242,8 +245,8 @@ class LearningNode:
         at the commanded size (no step-size term), with the CoM state of the last
         estimate before the fall tick relative to the support foot. The plant runs
         on until the reset: the states of later ticks, and the steps of the
-        robot on the floor, are not learned from, nor is a fall in a step the learner disturbed itself
-        (ExploreParams). gradient.py clips theta_E and G."""
+        robot on the floor, are not learned from, nor is a fall in a step whose footstep or timing the
+        learner disturbed itself (ExploreParams). gradient.py clips theta_E and G."""
         before = [e for e in self.recent if e.tick < fall.tick]
         if not before or fall.episode != self.episode or self.fallen_at is not None:
             return None

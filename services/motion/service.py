@@ -3,7 +3,8 @@
 Inputs per tick k (lockstep join; which are required depends on the mode, see
 modes.mode_inputs): SensorFrame (the clock, always), FootstepPlan (analytic),
 StateEstimate (trunk attitude for the tilt compensation, analytic and learned),
-LearnedOffsets (learning). Latched: WalkCommand. A new SensorFrame episode
+LearnedOffsets (learning: its footstep and timing offsets go to the CPG, its ankle burst
+``d_ankle`` onto the support ankle's pitch target, within the URDF limits). Latched: WalkCommand. A new SensorFrame episode
 (after a Reset), or ticks starting again (a restarted plant), restarts the CPG with its
 start-up ramp.
 
@@ -14,9 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from interfaces import FootstepPlan, JointTargets, LearnedOffsets, SensorFrame, StateEstimate, WalkCommand, keys
+from interfaces import (FootstepPlan, JointTargets, LearnedOffsets, SensorFrame, StateEstimate, WalkCommand, keys,
+                        mode_uses)
+from interfaces.robot import CONTROL_DT, JOINT_NAMES
+from model.robot import joint_limits
 from services.motion.cpg import CPG, CPGParams
-from interfaces.robot import CONTROL_DT
 from services.motion.modes import footstep_and_timing, mode_inputs, uses_attitude
 from services.runtime import RuntimeConfig, Service
 from services.runtime.command import startup_command
@@ -48,6 +51,10 @@ class MotionNode:
         if state is not None and uses_attitude(command.mode) and state.episode == frame.episode:
             attitude = (state.pitch, state.roll)
         q = self.cpg.step(CONTROL_DT, footstep, timing, attitude)
+        if offsets is not None and offsets.d_ankle != 0.0 and mode_uses(command.mode, "learning"):
+            i = JOINT_NAMES.index(f"{self.cpg.support[0]}_ankle_pitch")
+            lim = joint_limits()
+            q[i] = min(max(q[i] + offsets.d_ankle, lim["lower"][i]), lim["upper"][i])
         return JointTargets(tick=frame.tick, t=frame.t, positions=q.tolist(), phase=float(self.cpg.phase),
                             support=self.cpg.support)
 
