@@ -382,11 +382,11 @@ def test_exploration_disturbs_every_nth_step_reproducibly_and_the_disturbed_step
     from services.learning.service import LearningNode
 
     ex = ExploreParams(step=0.05, lateral=0.02, time=0.04, every=3, start=2, seed=7)
-    drawn = [exploration(ex, 1, k) for k in range(9)]
+    drawn = [exploration(ex, 1, k, 0.45) for k in range(9)]
     assert [d is not None for d in drawn] == [False, False, True, False, False, True, False, False, True]
-    assert drawn[2] == exploration(ex, 1, 2) != exploration(ex, 2, 2)
+    assert drawn[2] == exploration(ex, 1, 2, 0.45) != exploration(ex, 2, 2, 0.45)
     assert all(abs(d[0]) <= 0.05 and abs(d[1]) <= 0.02 and abs(d[2]) <= 0.04 for d in drawn if d)
-    assert exploration(ExploreParams(), 1, 2) is None  # all limits 0: no exploration
+    assert exploration(ExploreParams(), 1, 2, 0.45) is None  # all limits 0: no exploration
 
     def walk(learning: bool):
         """Steps 0-3 of episode 1 (support alternating every 10 ticks): offsets per tick, jobs per step."""
@@ -404,7 +404,7 @@ def test_exploration_disturbs_every_nth_step_reproducibly_and_the_disturbed_step
 
     node, offsets, jobs = walk(learning=True)
     assert node.explored_steps == 2  # steps 1 and 3
-    d1 = exploration(node.params.explore, 1, 1)
+    d1 = exploration(node.params.explore, 1, 1, node.params.nominal_step_time)
     assert offsets[10].d_step[0] == pytest.approx(d1[0]) and offsets[10].d_time == pytest.approx(d1[2])
     assert offsets[10].d_step[1] == pytest.approx(d1[1])  # outward = +y: the right foot supports, the left swings
     assert offsets[5].d_step == [0.0, 0.0] and offsets[25].d_step == [0.0, 0.0]  # steps 0 and 2: untouched

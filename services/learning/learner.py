@@ -104,9 +104,9 @@ class Disturbance(NamedTuple):
         return self.ankle if self.burst_at <= time_in_step < self.burst_at + burst else 0.0
 
 
-def exploration(p: ExploreParams, episode: int, step: int, nominal_step_time: float = 0.45) -> Disturbance | None:
-    """The self-inflicted disturbance of an episode's ``step``-th step (0 = the first), or None for a step
-    that is not explored."""
+def exploration(p: ExploreParams, episode: int, step: int, nominal_step_time: float) -> Disturbance | None:
+    """The self-inflicted disturbance of an episode's ``step``-th step (0 = the first; ``nominal_step_time`` s
+    bounds the burst's start), or None for a step that is not explored."""
     if not p.active or step < p.start or (step - p.start) % p.every:
         return None
     u = np.random.default_rng([p.seed, episode, step]).uniform(-1.0, 1.0, 5)
