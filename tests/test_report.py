@@ -258,3 +258,21 @@ def test_a_push_in_the_trial_of_the_previous_one_followed_a_survived_push():
     # (repeat, push_index, ..., trial_id), stored out of push order: repeat 1 ran first
     rows = [(1, 0, 2.0, 11), (1, 1, 2.0, 11), (0, 0, 2.0, 5), (0, 1, 2.0, 5), (0, 2, 2.0, 6), (0, 3, 2.0, 6)]
     assert _follows_survived(rows).tolist() == [False, True, False, True, False, True]
+
+
+def test_a_single_impulse_figure_has_a_readable_axis(tmp_path):
+    """Fig. 5 and 6 push with one impulse: the axis is that impulse +-0.5 N·s (it was +-6e-5 N·s with an offset
+    label), and the modes' points sit apart at it."""
+    from orchestrator.report import figures
+
+    j = np.full(40, 2.0)
+    modes = {"analytic": np.arange(40) < 2, "learned": np.arange(40) < 3}
+    fits = {m: fit_logistic(j, fell) for m, fell in modes.items()}
+    curves = {m: fall_curve(j, fell, choose_bins(j)) for m, fell in modes.items()}
+    fig = figures.fall_probability(tmp_path / "f.png", "t", curves, fits, figures.mode_colours(list(modes)))
+    ax = fig.axes[0]
+    assert ax.get_xlim() == pytest.approx((1.5, 2.5))
+    fig.canvas.draw()
+    assert ax.xaxis.get_major_formatter().get_offset() == ""
+    xs = sorted(float(line.get_xdata()[0]) for line in ax.get_lines() if line.get_marker() == "o")
+    assert len(xs) == 2 and 0.005 < xs[1] - xs[0] < 0.1

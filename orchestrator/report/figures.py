@@ -19,6 +19,7 @@ FIG6_NAME = "fig6_learning_from_scratch.png"
 MODE_COLOURS = {"open_loop": "0.25", "analytic": "tab:blue", "learned": "tab:red", "learned_only": "tab:green"}
 OTHER_COLOURS = ("tab:orange", "tab:purple", "tab:brown", "tab:olive", "tab:cyan", "tab:pink")
 DPI = 120
+SINGLE_IMPULSE_HALF_RANGE = 0.5  # N·s of x axis either side of a campaign's only impulse
 
 
 def mode_colours(modes: list[str]) -> dict[str, str]:
@@ -36,13 +37,14 @@ def _figure(size: tuple[float, float]) -> Figure:
 def fall_probability(path: Path, title: str, curves: dict[str, FallCurve], fits: dict[str, LogisticFit],
                      colours: dict[str, str]) -> Figure:
     """Fig. 4: binned fall rates with Wilson intervals, the logistic fit and J50 with its interval, per mode.
-    The x axis spans the tested impulses; a J50 outside them is drawn as an arrow at the range's edge, not as
-    a point (the legend gives the bound)."""
+    The x axis spans the tested impulses (a single one: +-SINGLE_IMPULSE_HALF_RANGE around it); a J50 outside
+    them is drawn as an arrow at the range's edge, not as a point (the legend gives the bound)."""
     fig = _figure((7.5, 4.8))
     ax = fig.subplots()
     tested = [(f.j_min, f.j_max) for f in fits.values() if f.n and np.isfinite(f.j_min)]
     lo_all, hi_all = (min(t[0] for t in tested), max(t[1] for t in tested)) if tested else (np.nan, np.nan)
-    span = max(hi_all - lo_all, 1e-3) if tested else 1.0
+    one_impulse = not tested or hi_all - lo_all < 1e-6  # Fig. 5 and 6 campaigns push with one impulse
+    span = 2 * SINGLE_IMPULSE_HALF_RANGE if one_impulse else hi_all - lo_all
     for k, (mode, c) in enumerate(curves.items()):
         f, col = fits[mode], colours[mode]
         ok = c.n > 0
@@ -64,7 +66,8 @@ def fall_probability(path: Path, title: str, curves: dict[str, FallCurve], fits:
                         arrowprops=dict(arrowstyle="-|>", color=col, lw=2.0))
     ax.axhline(0.5, color="0.7", lw=0.8, ls=":")
     if np.isfinite(lo_all):
-        ax.set_xlim(lo_all - 0.06 * span, hi_all + 0.06 * span)
+        margin = SINGLE_IMPULSE_HALF_RANGE if one_impulse else 0.06 * span
+        ax.set_xlim(lo_all - margin, hi_all + margin)
     ax.set_xlabel("push impulse J (N·s)")
     ax.set_ylabel("probability to fall")
     ax.set_ylim(-0.03, 1.03)
