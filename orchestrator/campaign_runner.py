@@ -69,6 +69,7 @@ class RouterKeeper:
         self.proc = start_router(config, run_dir, leash=True)  # None: a router that this campaign did not start
         self.generation = 0  # +1 per restart: sessions of an older generation are reopened
         self.restarts = 0
+        self.deaths: list[str] = []  # why each generation ended, by generation: 'router ... died (pid, exit)'
 
     def failure(self) -> str | None:
         """'router ... died (pid, exit)' if the router this campaign started has exited, '... stopped
@@ -96,6 +97,7 @@ class RouterKeeper:
                     self.proc = start_router(self.config, self.run_dir, leash=True)
                 except RuntimeError as exc:
                     raise CampaignFailed(f"{dead}; restarting it failed: {exc}") from None
+                self.deaths.append(dead)
                 self.generation += 1
             elif self.proc is None and not endpoint_reachable(self.endpoint):
                 raise CampaignFailed(f"router {self.endpoint} is gone (not started by this campaign)")
@@ -416,6 +418,8 @@ class ServiceBackend(BusBackend):
     def _failure(self) -> str | None:
         """A dead or frozen process of this worker's stack or of the campaign's router, in one line, or None."""
         dead = self.router.failure() if self.router is not None else None
+        if dead is None and self.router is not None and self.router.generation != self.generation:
+            dead = self.router.deaths[self.generation]  # another worker already restarted the router it died of
         if dead is None and self.stack is not None:
             dead = self.stack.failure(self.live.lost)
             if dead is not None and self.router is not None:  # a dying router takes every token with it at once
