@@ -238,9 +238,9 @@ def explore(c: Campaign, mode: str, repeat: int, backend: Backend, store: Result
             store.note_failure(trial_id, str(exc))
             backend.abort()
             return str(exc)
-        walked_ticks = max(1, (fall.tick if fall is not None else last) - first)
-        walked += walked_ticks * CONTROL_DT
-        store.write_exploration(mode, repeat, trial_id, round(walked_ticks * CONTROL_DT, 3), fall is not None)
+        trial_walked = max(1, (fall.tick if fall is not None else last) - first) * CONTROL_DT
+        walked += trial_walked
+        store.write_exploration(mode, repeat, trial_id, round(trial_walked, 3), fall is not None)
     return None
 
 

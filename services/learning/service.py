@@ -70,6 +70,11 @@ def step_ends(ev: StepEvent, separation: float) -> tuple[G.StepEnd, G.StepEnd]:
     return sagittal, lateral
 
 
+def learns(command: WalkCommand) -> bool:
+    """Whether ``command`` has the learner learn (and explore): a learning mode with learning on."""
+    return command.learning and command.mode in LEARNING_MODES
+
+
 class UpdateJob(NamedTuple):
     """One step's update for the worker: the step's samples, its (possibly synthesized) StepEvent, and the
     control tick from which the updated models are to be queried (lockstep)."""
@@ -193,7 +198,7 @@ class LearningNode:
             self.support, self.step_in_episode = e.support, self.step_in_episode + 1
             self.perturbation = exploration(self.params.explore, e.episode, self.step_in_episode,
                                             self.params.nominal_step_time) \
-                if command.learning and command.mode in LEARNING_MODES and self.fallen_at is None else None
+                if learns(command) and self.fallen_at is None else None
             self.explored_steps += self.perturbation is not None
         p = self.params
         angles = com_angles(e.com, e.com_vel) if p.theta_source == "com" else (e.pitch, e.pitch_rate, e.roll, e.roll_rate)
@@ -223,9 +228,9 @@ class LearningNode:
 
     def step_job(self, ev: StepEvent, command: WalkCommand) -> UpdateJob | None:
         """The update job of a finished step, or None when not learning, when the robot is already down, for
-        a step whose footstep or timing the learner disturbed itself (ExploreParams), or for a replayed StepEvent (the plant re-sends
-        a SensorFrame after RESEND_S without JointTargets, and the estimation service then replays its
-        outputs of that tick)."""
+        a step whose footstep or timing the learner disturbed itself (ExploreParams), or for a replayed
+        StepEvent (the plant re-sends a SensorFrame after RESEND_S without JointTargets, and the estimation
+        service then replays its outputs of that tick)."""
         if ev.episode == self.episode and ev.tick <= self.last_step_tick:
             return None
         if ev.episode == self.episode:
@@ -233,8 +238,7 @@ class LearningNode:
         samples = self._take_samples(ev.tick)
         if any(s.explored for s in samples):
             return None
-        if (command.learning and command.mode in LEARNING_MODES and ev.episode == self.episode
-                and (self.fallen_at is None or ev.tick < self.fallen_at)):
+        if learns(command) and ev.episode == self.episode and (self.fallen_at is None or ev.tick < self.fallen_at):
             return UpdateJob(samples, ev, ev.tick + self.update_delay)
         return None
 
@@ -263,7 +267,7 @@ class LearningNode:
                        theta_rate_roll_e=e.roll_rate, step_size=step, duration=e.time_in_step,
                        commanded=list(command.step_size), com=[e.com[0] - step[0], e.com[1] - step[1], e.com[2]],
                        com_vel=list(e.com_vel), episode=e.episode)
-        if command.learning and command.mode in LEARNING_MODES:
+        if learns(command):
             return UpdateJob(samples, ev, fall.tick + self.update_delay)
         return None
 

@@ -4,9 +4,9 @@ Inputs per tick k (lockstep join; which are required depends on the mode, see
 modes.mode_inputs): SensorFrame (the clock, always), FootstepPlan (analytic),
 StateEstimate (trunk attitude for the tilt compensation, analytic and learned),
 LearnedOffsets (learning: its footstep and timing offsets go to the CPG, its ankle burst
-``d_ankle`` onto the support ankle's pitch target, within the URDF limits). Latched: WalkCommand. A new SensorFrame episode
-(after a Reset), or ticks starting again (a restarted plant), restarts the CPG with its
-start-up ramp.
+``d_ankle`` onto the support ankle's pitch target, within the URDF limits). Latched:
+WalkCommand. A new SensorFrame episode (after a Reset), or ticks starting again (a restarted
+plant), restarts the CPG with its start-up ramp.
 
 Parameters: the ``cpg`` section of BIPED_PARAMS (CPGParams; services/runtime/params.py).
 """
