@@ -11,7 +11,7 @@ import time
 import pytest
 import zenoh
 
-from interfaces import GroundTruth, decode, keys, mode_services
+from interfaces import FallEvent, GroundTruth, decode, keys, mode_services
 from orchestrator.stack import LocalStack
 
 pytestmark = pytest.mark.integration
@@ -33,11 +33,15 @@ def test_an_operator_walks_pushes_and_resets_a_running_robot(tmp_path, private_c
     config = private_config("op")
     env = {**os.environ, "BIPED_ZENOH_CONNECT": config.endpoints[0], "BIPED_ROBOT": "op"}
     truth: list[GroundTruth] = []
+    falls: list[FallEvent] = []
     with LocalStack(config, mode_services("analytic"), tmp_path) as stack:
         session = zenoh.open(config.zenoh_config("client"))
         sub = session.declare_subscriber(keys.truth("op"), lambda s: truth.append(decode(s.payload.to_bytes(),
                                                                                            GroundTruth)))
+        fall_sub = session.declare_subscriber(keys.fall("op"), lambda s: falls.append(decode(s.payload.to_bytes(),
+                                                                                              FallEvent)))
         try:
+            sent_at = truth[-1].tick if truth else None
             walk = biped(env, "walk", "--mode", "analytic", "--step-size", "0.05", "--json")
             assert walk.returncode == 0, walk.stderr
             assert json.loads(walk.stdout) == {"robot": "op", "mode": "analytic", "step_size": [0.05, 0.0, 0.0],
@@ -46,8 +50,10 @@ def test_an_operator_walks_pushes_and_resets_a_running_robot(tmp_path, private_c
             while not (len(truth) > start + 10 and truth[-1].com[0] - truth[start].com[0] > 0.1):
                 if time.monotonic() > deadline:
                     plant = json.loads(biped(env, "status", "--json").stdout)["health"]["plant"]
+                    fell = "; ".join(f"fell at tick {f.tick}: {f.reason} ({f.detail})" for f in falls) or "no fall"
                     pytest.fail(f"the robot did not walk 0.1 m forward in 30 s: plant {plant['info']['state']}, "
-                                f"{len(truth) - start} ground truths, {plant['deadline_misses']} deadline misses")
+                                f"walk sent near tick {sent_at}, answered by tick {truth[start - 1].tick if start else None}, "
+                                f"{fell}, {len(truth) - start} ground truths, {plant['deadline_misses']} deadline misses")
                 time.sleep(0.1)
 
             push = biped(env, "push", "1.0", "--json")
@@ -75,6 +81,7 @@ def test_an_operator_walks_pushes_and_resets_a_running_robot(tmp_path, private_c
                 "biped walk: --step-size: step size x 0.4 beyond the robot's reach 0.25")
         finally:
             sub.undeclare()
+            fall_sub.undeclare()
             session.close()
         assert all(p.poll() is None for p in stack.processes.values())
     nobody = {**env, "BIPED_ZENOH_CONNECT": "tcp/127.0.0.1:1"}
