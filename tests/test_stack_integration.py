@@ -64,7 +64,7 @@ def test_learning_in_lockstep_equals_the_in_process_stack(tmp_path, private_conf
     from interfaces import mode_services
     from orchestrator.trial import record_trial, trajectory_hash
 
-    episodes = [(1000, 7.5, [PushSpec(2.5, 6.2)]), (1001, 7.0, [])]
+    episodes = [(1000, 7.5, [PushSpec(3.5, 6.2)]), (1001, 7.0, [])]
     config = private_config("lrn")
     start_router(config, tmp_path)
     params = resolve({"learner": {"explore": {"step": 0.04, "time": 0.03, "every": 3, "start": 6}}})

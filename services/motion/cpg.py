@@ -47,7 +47,7 @@ lean           trunk lean (pitch, roll in the project convention): ankle
                targets are rotated about the trunk origin into the leaning
                trunk frame and the feet counter-rotated, so footsteps and
                flat feet hold in the upright heading frame
-tilt           swing-foot tilt compensation (closed-loop modes): the swing
+tilt           swing-foot tilt compensation (every mode but open_loop): the swing
                leg is mapped with lean + e, where e is the measured trunk
                attitude minus its slow mean (``tilt_reference_tau``), less
                ``tilt_deadband``, times ``tilt_gain``; so after a push, when

@@ -9,9 +9,14 @@ learned        FootstepPlan.footstep + dS                       FootstepPlan.tim
 learned_only   S~ + nominal separation + dS                     nominal remaining + dT
 =============  ==============================================  =====================
 
-In the modes driven by the analytic plan the CPG also gets the estimated trunk
-attitude (StateEstimate) for its swing-foot tilt compensation; open_loop and
-learned_only stay free of state feedback, as in the paper.
+In every mode with a balance controller (the estimator runs: analytic, learned,
+learned_only) the CPG also gets the estimated trunk attitude (StateEstimate) for its
+swing-foot tilt compensation, so that a footstep lands where the controller put it in
+the heading frame while a push tips the robot; open_loop stays free of state feedback.
+Without the compensation the swing foot of a tipped robot touches down early and short:
+learned_only asked for 0.16 m and stepped 0.05 m, and never learned Fig. 6's 2 N s push
+(docs/experiments/learning.md, "Fig. 6 with the swing-foot tilt compensation").
+``cpg.tilt_gain = [0, 0]`` turns it off.
 
 A plan made for the other support foot (estimation and CPG disagree around the
 exchange: the estimator declares it when the old support foot lifts, ~0.08 s
@@ -29,14 +34,16 @@ from interfaces import FootstepPlan, LearnedOffsets, WalkCommand, mode_uses
 
 def mode_inputs(mode: str) -> tuple[str, ...]:
     """The messages the motion service waits for each tick in ``mode``, besides the SensorFrame:
-    "plan" and "state" (the attitude) from the analytic modes, "offsets" from the learning ones."""
+    "plan" from the analytic modes, "offsets" from the learning ones, "state" (the attitude) wherever
+    the CPG compensates the trunk tilt."""
     return (*(("plan",) if mode_uses(mode, "analytic") else ()), *(("offsets",) if mode_uses(mode, "learning") else ()),
-            *(("state",) if mode_uses(mode, "analytic") else ()))
+            *(("state",) if uses_attitude(mode) else ()))
 
 
 def uses_attitude(mode: str) -> bool:
-    """Whether the CPG compensates the measured trunk tilt in this mode (the analytic ones)."""
-    return mode_uses(mode, "analytic")
+    """Whether the CPG compensates the measured trunk tilt in this mode: every mode with a balance controller
+    (the estimator runs), not open_loop."""
+    return mode_uses(mode, "estimation")
 
 
 def commanded_footstep(command: WalkCommand, support: str, separation: float) -> tuple[float, float, float]:

@@ -2,7 +2,7 @@
 
 Inputs per tick k (lockstep join; which are required depends on the mode, see
 modes.mode_inputs): SensorFrame (the clock, always), FootstepPlan (analytic),
-StateEstimate (trunk attitude for the tilt compensation, analytic and learned),
+StateEstimate (trunk attitude for the tilt compensation, every mode but open_loop),
 LearnedOffsets (learning: its footstep and timing offsets go to the CPG, its ankle burst
 ``d_ankle`` onto the support ankle's pitch target, within the URDF limits). Latched:
 WalkCommand. A new SensorFrame episode (after a Reset), or ticks starting again (a restarted
