@@ -239,18 +239,20 @@ def test_every_mode_with_a_balance_controller_compensates_the_trunk_tilt(mode, c
     from services.motion.modes import mode_inputs
     from services.motion.service import MotionNode
 
+    def estimate(k: int, pitch: float) -> StateEstimate:
+        return StateEstimate(tick=k, t=k * DT, pitch=pitch, roll=0.0, pitch_rate=0.0, roll_rate=0.0, support="left",
+                             com=[0.0, 0.0, 0.45], com_vel=[0.0] * 3, swing_foot=[0.0, -0.11, 0.0], time_in_step=0.0,
+                             step_index=0, episode=1)
+
     cmd = WalkCommand(tick=0, t=0.0, mode=mode)
     upright, tipped = MotionNode(), MotionNode()
     differs = False
     for k in range(1, 760):
         frame = SensorFrame(tick=k, t=k * DT, joint_pos=[0.0] * 12, joint_vel=[0.0] * 12,
                             imu_quat=[1.0, 0.0, 0.0, 0.0], imu_gyro=[0.0] * 3, imu_acc=[0.0, 0.0, 9.81], episode=1)
-        pitch = 0.05 + (0.2 if k > 700 else 0.0)  # tipped forward after the start-up ramp, as by a push
-        state = {p: StateEstimate(tick=k, t=k * DT, pitch=p, roll=0.0, pitch_rate=0.0, roll_rate=0.0, support="left",
-                                  com=[0.0, 0.0, 0.45], com_vel=[0.0] * 3, swing_foot=[0.0, -0.11, 0.0],
-                                  time_in_step=0.0, step_index=0, episode=1) for p in (0.05, pitch)}
-        a = upright.tick(frame, cmd, state=state[0.05]).positions
-        b = tipped.tick(frame, cmd, state=state[pitch]).positions
+        tip = 0.2 if k > 700 else 0.0  # rad, tipped forward after the start-up ramp, as by a push
+        a = upright.tick(frame, cmd, state=estimate(k, 0.05)).positions
+        b = tipped.tick(frame, cmd, state=estimate(k, 0.05 + tip)).positions
         differs = differs or a != b
     assert differs == compensates
     assert ("state" in mode_inputs(mode)) == compensates

@@ -13,9 +13,9 @@ In every mode with a balance controller (the estimator runs: analytic, learned,
 learned_only) the CPG also gets the estimated trunk attitude (StateEstimate) for its
 swing-foot tilt compensation, so that a footstep lands where the controller put it in
 the heading frame while a push tips the robot; open_loop stays free of state feedback.
-Without the compensation the swing foot of a tipped robot touches down early and short:
-learned_only asked for 0.16 m and stepped 0.05 m, and never learned Fig. 6's 2 N s push
-(docs/experiments/learning.md, "Fig. 6 with the swing-foot tilt compensation").
+Without it the swing foot of a tipped robot touches down early and short of the footstep
+asked for (measurements: docs/experiments/learning.md, "Fig. 6 with the swing-foot tilt
+compensation").
 ``cpg.tilt_gain = [0, 0]`` turns it off.
 
 A plan made for the other support foot (estimation and CPG disagree around the
