@@ -233,6 +233,7 @@ class PushRecordings:
         self.c, self.pushes, self.folder, self.info = c, pushes, folder, info
         self.open: list = []  # this worker's recordings under way
         self.written: list[Path] = [] if written is None else written  # every worker's finished ones
+        self.seen_tick = -1  # the last GroundTruth tick this worker's backend saw
 
     def for_worker(self) -> "PushRecordings":
         """The recordings of one worker (its own open ones; the finished ones shared)."""
@@ -251,9 +252,17 @@ class PushRecordings:
         self.open.append(FileRecording(session, robot, path, info, ticks=ticks, episode=episode))
 
     def poll(self, tick: int | None = None) -> None:
-        """Close the recordings whose span ended before ``tick`` (all of them when None: the trial ended)."""
+        """Close the recordings whose span ended before ``tick`` (all of them when None: the trial ended), each once
+        it has logged what this worker saw of its span."""
+        from orchestrator.recording.bus import DRAIN_S
+
+        if tick is not None:
+            self.seen_tick = max(self.seen_tick, tick)
         for rec in list(self.open):
             if tick is None or tick > rec.bus.ticks[1]:
+                if not rec.bus.wait_logged(min(self.seen_tick, rec.bus.ticks[1]), DRAIN_S):
+                    log.warning("recording %s closed %.0f s after its span ended, before it logged all of it",
+                                rec.path, DRAIN_S)
                 rec.close()
                 self.open.remove(rec)
                 if rec.bus.recorder.ticks:

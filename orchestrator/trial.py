@@ -182,7 +182,7 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
     version, tree = code_version(), to_builtins(params)
     try:
         if record is not None:
-            from orchestrator.recording.bus import FileRecording
+            from orchestrator.recording.bus import DRAIN_S, FileRecording
 
             recording = FileRecording(session, config.robot, record, dict(
                 command="biped trial", mode=mode, seed=seed, duration_s=duration, step_size_m=step_size,
@@ -197,6 +197,10 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
             rec = record_trial(link, mode, (step_size, 0.0, 0.0), seed, duration, list(pushes), episode=1,
                                check=lambda: stack.failure(live.lost), on_truth=bar)
         wall_run = time.monotonic() - t_run
+        drained = True
+        if recording is not None:  # its callbacks can trail the link's on a loaded machine: it logs to the end
+            recording.bus.ticks = (rec.truth[0].tick, rec.truth[-1].tick)
+            drained = recording.bus.wait_logged(rec.truth[-1].tick, DRAIN_S)
         result = summarize(rec, params.cpg.stand_time + params.cpg.ramp_time, "estimation" in stack.services)
         result.update(mode=mode, seed=seed, wall_time=round(time.monotonic() - wall0, 2),
                       loop_rtf=round(result["sim_time"] / wall_run, 2), commanded_step_size=step_size)
@@ -210,6 +214,8 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
         result.update(code_version=version, params=tree)
         if recording is not None:
             result["recording"] = str(record)
+            if not drained:  # said, not hidden: the file ends before the trial did
+                result["recording_ends_at_tick"] = recording.bus.last_tick
         return result
     finally:
         if recording is not None:
