@@ -15,6 +15,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "bus": ("bench.bus", "middleware cost: 4-service lockstep chain over the router vs in-process"),
     "sim": ("bench.sim", "real-time factor of DART alone and of the lockstep service loop"),
     "realtime": ("bench.realtime", "the analytic stack on the wall clock under pushes: late ticks, sensors->targets latency"),
+    "stall": ("bench.stall", "walking in place through controller stalls: the plant holding its targets vs their preview"),
     "gateway": ("bench.gateway", "the robot gateway: SensorFrame -> JointTargets latency, watchdog reaction times"),
     "lwpr": ("bench.lwpr", "LWPR accuracy, size and speed on the 'cross' problem"),
     "estimation": ("bench.estimation", "state-estimation accuracy against ground truth"),

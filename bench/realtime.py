@@ -9,6 +9,8 @@ behind every ``--push-every`` s but in the last second (scheduled 0.3 s after th
 latest tick, counted when the plant's PushApplied arrives, waited for up to 3 s).
 
 ticks, late_ticks, late_fraction   the plant's ticks over the run and its deadline misses (health)
+previewed_ticks                    the late ticks the plant stepped through with the latest targets'
+                                   preview (plant/shell.py; the others held the targets)
 chain_ms                           sensors -> targets: wall time of JointTargets(k) minus that of
                                    SensorFrame(k), both as received by this bench's client session
                                    through the router (``chain_measured_at``)
@@ -211,6 +213,7 @@ def run(args: argparse.Namespace) -> dict:
         links_of = peer_links(session, robot)
         ticks = plant.tick - start.tick
         late = plant.deadline_misses - start.deadline_misses
+        previewed = int(plant.info.get("previewed_ticks", "0")) - int(start.info.get("previewed_ticks", "0"))
         chain = probe.chain_ms()
         intervals = probe.sensor_intervals_ms()
         unanswered = len(set(probe.sensors) - set(probe.targets))
@@ -220,6 +223,7 @@ def run(args: argparse.Namespace) -> dict:
             "ticks": ticks,
             "late_ticks": late,
             "late_fraction": round(late / ticks, 5) if ticks else None,
+            "previewed_ticks": previewed,
             "rtf": round(ticks * CONTROL_DT / wall, 3),
             "plant_tick_rate_hz": round(ticks / wall, 1),
             "chain_ms": {"p50": _pct(chain, 50), "p99": _pct(chain, 99),

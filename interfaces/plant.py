@@ -13,6 +13,8 @@ import msgspec
 
 from interfaces.base import Count, JointRates, Joints, Message, Quat, bounded, vector
 
+MAX_PREVIEW_ROWS = 10  # rows a JointTargets preview may hold
+
 
 class SensorFrame(Message, kw_only=True):
     """Plant -> all. Published every control tick k; in lockstep the plant then waits for JointTargets(k).
@@ -42,14 +44,20 @@ class SensorFrame(Message, kw_only=True):
 class JointTargets(Message, kw_only=True):
     """Motion -> plant. Joint position targets for tick k (the reply that lets the plant step).
 
-    positions   12 floats  target joint angles, rad
-    phase       float      gait phase of the CPG at this tick, rad in [0, 2 pi)
-    support     str        support leg the CPG is standing on: 'left' | 'right' | 'double'
+    positions      12 floats  target joint angles, rad
+    phase          float      gait phase of the CPG at this tick, rad in [0, 2 pi)
+    support        str        support leg the CPG is standing on: 'left' | 'right' | 'double'
+    preview        rows of 12 targets for ticks k + preview_every * (i + 1), rad: the CPG run on with this
+                   floats     tick's inputs held; a realtime plant plays it when the next targets are late
+                              (at most ``MAX_PREVIEW_ROWS``; empty in lockstep)
+    preview_every  int        ticks between preview rows (1-50)
     """
 
     positions: Joints
     phase: bounded(0.0, 6.2832, "rad") = 0.0
     support: Annotated[str, msgspec.Meta(pattern="^(left|right|double)$")] = "double"
+    preview: Annotated[list[Joints], msgspec.Meta(max_length=MAX_PREVIEW_ROWS)] = []
+    preview_every: Annotated[int, msgspec.Meta(ge=1, le=50)] = 1
 
 
 class Hold(Message, kw_only=True):

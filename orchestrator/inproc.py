@@ -97,9 +97,11 @@ class InProcessStack:
         """What a Push on the bus does (it goes through the codec): queued, or the plant's reason to refuse it."""
         return self.plant.request_push(wire(push))
 
-    def run(self, on_tick: TickHook | None = None) -> Iterator[Tick]:
+    def run(self, on_tick: TickHook | None = None,
+            applied: Callable[[JointTargets], np.ndarray] | None = None) -> Iterator[Tick]:
         """Tick by tick, for ever; the learner learns at every step end and at the fall.
-        ``on_tick(tick, plan, offsets)`` sees the controllers' outputs."""
+        ``on_tick(tick, plan, offsets)`` sees the controllers' outputs; ``applied(targets)``, if given, says
+        what the plant steps with instead of the targets' positions (a link that fails: bench/stall.py)."""
         while True:
             frame = wire(self.plant.sensor_frame())
             state, step = self.estimation.tick(frame, self.command)
@@ -113,7 +115,7 @@ class InProcessStack:
             if on_tick is not None:
                 on_tick(self.plant.tick, plan, offsets)
             targets = wire(self.motion.tick(frame, self.command, plan, offsets, state))
-            fall = self.plant.advance(np.asarray(targets.positions))
+            fall = self.plant.advance(np.asarray(targets.positions) if applied is None else applied(targets))
             if fall is not None and learning:
                 self._learn(self.learning_node.fall_job(wire(fall), self.command))
             yield Tick(self.plant.ground_truth(), fall, targets, step, self.plant.take_applied())

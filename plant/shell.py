@@ -10,7 +10,9 @@ lockstep  after SensorFrame(k) the plant waits for JointTargets(k); if none arri
           within ``RESEND_S`` (a service still starting), SensorFrame(k) is re-sent, and
           the other services replay their outputs of tick k.
 realtime  a wall-clock timer steps every ``plant.dt`` with the latest targets; a tick
-          without fresh targets is a deadline miss (the plant's idle targets if none yet).
+          without fresh targets is a deadline miss: the plant plays the latest targets'
+          preview for it (``targets_at``; counted in ``info["previewed_ticks"]``), or holds
+          them if they have none (the plant's idle targets if none yet).
 """
 
 from __future__ import annotations
@@ -30,12 +32,25 @@ LIMIT_TOLERANCE = 1e-6  # rad beyond a URDF limit still accepted (float rounding
 
 
 def targets_problem(msg: JointTargets) -> str | None:
-    """``joint_limit`` if a target lies outside its joint's URDF range, else None."""
+    """``joint_limit`` if a target (or a preview's) lies outside its joint's URDF range, else None."""
     lim = joint_limits()
-    q = np.asarray(msg.positions)
+    q = np.asarray([msg.positions, *msg.preview])
     if np.any(q < lim["lower"] - LIMIT_TOLERANCE) or np.any(q > lim["upper"] + LIMIT_TOLERANCE):
         return "joint_limit"
     return None
+
+
+def targets_at(msg: JointTargets, tick: int) -> np.ndarray:
+    """The joint targets (rad) ``msg`` gives for ``tick`` >= ``msg.tick``: its positions at its own tick, then
+    its preview, linearly interpolated between the rows (``preview_every`` ticks apart), and its last row
+    after the preview ends."""
+    rows = np.asarray([msg.positions, *msg.preview])
+    ahead = (tick - msg.tick) / msg.preview_every
+    i = min(int(ahead), len(rows) - 1)
+    if i == len(rows) - 1:
+        return rows[i]
+    u = ahead - i
+    return (1.0 - u) * rows[i] + u * rows[i + 1]
 
 
 def serve_plant(plant: Plant, config: RuntimeConfig, kind: str, params: str | None = None) -> None:
@@ -108,12 +123,16 @@ def serve_plant(plant: Plant, config: RuntimeConfig, kind: str, params: str | No
         svc.on(keys.joint_targets(robot), JointTargets, lambda m: latest.__setitem__("targets", m),
                check=realtime_problem)
 
+        previewed = {"ticks": 0}
+
         def realtime_tick() -> None:
             msg = latest.get("targets")
             if msg is None or msg.tick != plant.tick:
                 svc.deadline_misses += 1
-            targets = np.asarray(msg.positions) if msg is not None else plant.idle_targets()
-            step(targets)
+                if msg is not None and msg.preview:
+                    previewed["ticks"] += 1
+                    svc.info["previewed_ticks"] = str(previewed["ticks"])
+            step(targets_at(msg, plant.tick) if msg is not None else plant.idle_targets())
 
         svc.every(plant.dt, realtime_tick)
     publish_tick()

@@ -22,6 +22,7 @@ def test_realtime_bench_reports_sane_figures(links, monkeypatch, private_config)
     assert r["links"] == links and r["mode"] == "analytic"
     assert r["ticks"] > 0 and 0 <= r["late_ticks"] <= r["ticks"]
     assert 0.0 <= r["late_fraction"] <= 1.0
+    assert r["previewed_ticks"] == r["late_ticks"], r  # every late tick has the latest targets' preview to play
     assert 0.3 < r["rtf"] < 1.3, r  # paced by the wall clock, not free-running
     chain = r["chain_ms"]
     assert chain["n"] > 0 and 0.0 < chain["p50"] <= chain["p99"] <= chain["max"]
