@@ -28,7 +28,7 @@ from multiprocessing import Pool
 
 import numpy as np
 
-from interfaces import JointTargets
+from interfaces import PreviewedTargets
 from interfaces.robot import CONTROL_DT
 from orchestrator.arguments import positive_float, positive_int
 from orchestrator.params import StackParams, add_params_argument, params_from_args, to_builtins
@@ -53,10 +53,10 @@ class StalledLink:
 
     def __init__(self, stalled: set[int], policy: str) -> None:
         self.stalled, self.policy = stalled, policy
-        self.fresh: JointTargets | None = None
+        self.fresh: PreviewedTargets | None = None
         self.stalled_ticks = 0
 
-    def __call__(self, targets: JointTargets) -> np.ndarray:
+    def __call__(self, targets: PreviewedTargets) -> np.ndarray:
         from plant.shell import targets_at
 
         if targets.tick not in self.stalled or self.fresh is None:

@@ -12,7 +12,7 @@ from interfaces.control import (LEARNING_MODES, MODE_CONTROLLERS, MODES, Footste
                                 mode_services, mode_uses)
 from interfaces.estimation import StateEstimate, StepEvent
 from interfaces.experiment import FallEvent, GroundTruth, Push, PushApplied, Reset
-from interfaces.plant import Hold, JointTargets, RobotReset, SafetyEvent, SensorFrame
+from interfaces.plant import Hold, JointTargets, PreviewedTargets, RobotReset, SafetyEvent, SensorFrame
 
 #: every message type: the Message subclasses of the modules imported above (a new one is listed by defining it)
 ALL_MESSAGES: tuple[type[Message], ...] = tuple(Message.__subclasses__())
@@ -23,7 +23,7 @@ if _UNBOUNDED:
 
 __all__ = [
     "ALL_MESSAGES", "LEARNING_MODES", "MODE_CONTROLLERS", "MODES", "SCHEMA_VERSION", "DecodeError", "FallEvent", "FootstepPlan",
-    "GroundTruth", "Hold", "InvalidMessage", "JointTargets", "LearnedOffsets", "Message", "Mode", "Push", "PushApplied", "Reset",
+    "GroundTruth", "Hold", "InvalidMessage", "JointTargets", "LearnedOffsets", "Message", "Mode", "PreviewedTargets", "Push", "PushApplied", "Reset",
     "RobotReset", "SafetyEvent", "SensorFrame", "ServiceHealth", "StateEstimate", "StepEvent", "WalkCommand",
     "decode", "encode", "keys", "mode_services", "mode_uses",
 ]

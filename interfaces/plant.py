@@ -13,7 +13,7 @@ import msgspec
 
 from interfaces.base import Count, JointRates, Joints, Message, Quat, bounded, vector
 
-MAX_PREVIEW_ROWS = 10  # rows a JointTargets preview may hold
+MAX_PREVIEW_ROWS = 10  # rows a PreviewedTargets preview may hold
 
 
 class SensorFrame(Message, kw_only=True):
@@ -42,20 +42,29 @@ class SensorFrame(Message, kw_only=True):
 
 
 class JointTargets(Message, kw_only=True):
-    """Motion -> plant. Joint position targets for tick k (the reply that lets the plant step).
+    """Motion -> plant. Joint position targets for tick k (the reply that lets the plant step). On the bus the
+    motion service sends them as ``PreviewedTargets``; the robot's UDP protocol carries these fields only.
 
-    positions      12 floats  target joint angles, rad
-    phase          float      gait phase of the CPG at this tick, rad in [0, 2 pi)
-    support        str        support leg the CPG is standing on: 'left' | 'right' | 'double'
-    preview        rows of 12 targets for ticks k + preview_every * (i + 1), rad: the CPG run on with this
-                   floats     tick's inputs held; a realtime plant plays it when the next targets are late
-                              (at most ``MAX_PREVIEW_ROWS``; empty in lockstep)
-    preview_every  int        ticks between preview rows (1-50)
+    positions   12 floats  target joint angles, rad
+    phase       float      gait phase of the CPG at this tick, rad in [0, 2 pi)
+    support     str        support leg the CPG is standing on: 'left' | 'right' | 'double'
     """
 
     positions: Joints
     phase: bounded(0.0, 6.2832, "rad") = 0.0
     support: Annotated[str, msgspec.Meta(pattern="^(left|right|double)$")] = "double"
+
+
+class PreviewedTargets(JointTargets, kw_only=True):
+    """Motion -> plant, on the bus: JointTargets and what comes after them. A receiver that decodes them as
+    JointTargets (the gateway, a recorder) ignores the preview.
+
+    preview        rows of 12 floats: the targets of ticks k + preview_every * (i + 1), rad, the CPG run on with
+                   this tick's inputs held; a realtime plant plays them while the next targets are late (at most
+                   ``MAX_PREVIEW_ROWS``; none in lockstep)
+    preview_every  int: ticks between preview rows (1-50)
+    """
+
     preview: Annotated[list[Joints], msgspec.Meta(max_length=MAX_PREVIEW_ROWS)] = []
     preview_every: Annotated[int, msgspec.Meta(ge=1, le=50)] = 1
 

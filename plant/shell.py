@@ -21,7 +21,7 @@ import logging
 
 import numpy as np
 
-from interfaces import JointTargets, Push, Reset, keys
+from interfaces import PreviewedTargets, Push, Reset, keys
 from model.robot import joint_limits
 from plant.interface import Plant
 from services.runtime import RuntimeConfig, Service
@@ -31,7 +31,7 @@ RESEND_S = 0.5  # s without JointTargets in lockstep before the SensorFrame is r
 LIMIT_TOLERANCE = 1e-6  # rad beyond a URDF limit still accepted (float rounding of a clipped target)
 
 
-def targets_problem(msg: JointTargets) -> str | None:
+def targets_problem(msg: PreviewedTargets) -> str | None:
     """``joint_limit`` if a target (or a preview's) lies outside its joint's URDF range, else None."""
     lim = joint_limits()
     q = np.asarray([msg.positions, *msg.preview])
@@ -40,7 +40,7 @@ def targets_problem(msg: JointTargets) -> str | None:
     return None
 
 
-def targets_at(msg: JointTargets, tick: int) -> np.ndarray:
+def targets_at(msg: PreviewedTargets, tick: int) -> np.ndarray:
     """The joint targets (rad) ``msg`` gives for ``tick`` >= ``msg.tick``: its positions at its own tick, then
     its preview, linearly interpolated between the rows (``preview_every`` ticks apart), and its last row
     after the preview ends."""
@@ -112,15 +112,15 @@ def serve_plant(plant: Plant, config: RuntimeConfig, kind: str, params: str | No
                 pub_sensors.put(frame)
             progress["tick"] = plant.tick
 
-        svc.on_tick({"targets": (keys.joint_targets(robot), JointTargets)}, on_targets, trigger="targets",
+        svc.on_tick({"targets": (keys.joint_targets(robot), PreviewedTargets)}, on_targets, trigger="targets",
                     checks={"targets": targets_problem})
         svc.every(RESEND_S, resend_if_stalled)
     else:
-        latest: dict[str, JointTargets] = {}
-        def realtime_problem(msg: JointTargets) -> str | None:
+        latest: dict[str, PreviewedTargets] = {}
+        def realtime_problem(msg: PreviewedTargets) -> str | None:
             return "tick_ahead" if msg.tick > plant.tick else targets_problem(msg)
 
-        svc.on(keys.joint_targets(robot), JointTargets, lambda m: latest.__setitem__("targets", m),
+        svc.on(keys.joint_targets(robot), PreviewedTargets, lambda m: latest.__setitem__("targets", m),
                check=realtime_problem)
 
         previewed = {"ticks": 0}

@@ -1,4 +1,4 @@
-"""The JointTargets preview: the motion node's CPG run on with a tick's inputs held, and the realtime plant
+"""The PreviewedTargets preview: the motion node's CPG run on with a tick's inputs held, and the realtime plant
 playing it while the next targets are late (services/motion/service.py, plant/shell.py)."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from interfaces import JointTargets, SensorFrame, WalkCommand
+from interfaces import JointTargets, PreviewedTargets, SensorFrame, WalkCommand
 from interfaces.robot import CONTROL_DT
 from plant.shell import targets_at, targets_problem
 from services.motion.service import PREVIEW_EVERY, PREVIEW_ROWS, MotionNode
@@ -17,7 +17,7 @@ def frame(k: int) -> SensorFrame:
                        imu_quat=[1.0, 0.0, 0.0, 0.0], imu_gyro=[0.0] * 3, imu_acc=[0.0, 0.0, 9.81])
 
 
-def walk(node: MotionNode, ticks: int) -> list[JointTargets]:
+def walk(node: MotionNode, ticks: int) -> list[PreviewedTargets]:
     cmd = WalkCommand(tick=0, t=0.0, mode="open_loop", step_size=[0.03, 0.0, 0.0])
     return [node.tick(frame(k), cmd) for k in range(ticks)]
 
@@ -37,13 +37,13 @@ def test_the_preview_leaves_the_targets_as_they_were_and_predicts_the_cpg_with_i
 
 def test_the_plant_plays_the_preview_between_its_rows_and_holds_its_last_row():
     rows = [[0.1 * (i + 1)] * 12 for i in range(3)]
-    msg = JointTargets(tick=100, t=1.0, positions=[0.0] * 12, preview=rows, preview_every=4)
+    msg = PreviewedTargets(tick=100, t=1.0, positions=[0.0] * 12, preview=rows, preview_every=4)
     assert targets_at(msg, 100)[0] == 0.0
     assert targets_at(msg, 101)[0] == pytest.approx(0.025)
     assert targets_at(msg, 104)[0] == pytest.approx(0.1)
     assert targets_at(msg, 110)[0] == pytest.approx(0.25)
     assert targets_at(msg, 112)[0] == pytest.approx(0.3) == targets_at(msg, 150)[0]
-    held = JointTargets(tick=100, t=1.0, positions=[0.2] * 12)  # no preview: the targets are held
+    held = PreviewedTargets(tick=100, t=1.0, positions=[0.2] * 12)  # no preview: the targets are held
     assert targets_at(held, 107)[0] == 0.2
 
 
@@ -51,8 +51,8 @@ def test_a_preview_beyond_a_joint_limit_is_refused_like_the_targets():
     from model.robot import joint_limits
 
     beyond = np.array(joint_limits()["upper"]) + 0.1
-    ok = JointTargets(tick=1, t=0.0, positions=[0.0] * 12, preview=[[0.0] * 12])
-    bad = JointTargets(tick=1, t=0.0, positions=[0.0] * 12, preview=[[0.0] * 12, np.minimum(beyond, 3.0).tolist()])
+    ok = PreviewedTargets(tick=1, t=0.0, positions=[0.0] * 12, preview=[[0.0] * 12])
+    bad = PreviewedTargets(tick=1, t=0.0, positions=[0.0] * 12, preview=[[0.0] * 12, np.minimum(beyond, 3.0).tolist()])
     assert targets_problem(ok) is None
     assert targets_problem(bad) == "joint_limit"
 
@@ -67,3 +67,18 @@ def test_walking_in_place_through_controller_stalls_falls_without_the_preview_an
     assert r["hold"]["20 ticks"]["falls"] == 1, r["hold"]
     assert r["preview"]["20 ticks"]["falls"] == 0, r["preview"]
     assert r["preview"]["20 ticks"]["stalled_ticks"] >= 6 * 20  # the stalls happened
+
+
+def test_the_robot_protocol_and_other_receivers_see_plain_joint_targets():
+    """A PreviewedTargets decodes as JointTargets (the gateway, a recorder) without its preview, and the targets the
+    gateway sends the robot carry no preview fields: the UDP protocol's bytes are those of JointTargets."""
+    import msgspec
+
+    from interfaces import decode, encode
+
+    previewed = PreviewedTargets(tick=3, t=0.03, positions=[0.1] * 12, phase=1.0, support="left",
+                                 preview=[[0.2] * 12], preview_every=5)
+    plain = decode(encode(previewed), JointTargets)
+    assert type(plain) is JointTargets and msgspec.to_builtins(plain) == msgspec.to_builtins(
+        JointTargets(tick=3, t=0.03, positions=[0.1] * 12, phase=1.0, support="left"))
+    assert "preview" not in msgspec.to_builtins(plain)

@@ -1,4 +1,4 @@
-"""The `motion` service: the CPG driven by the controllers, one JointTargets per tick.
+"""The `motion` service: the CPG driven by the controllers, one PreviewedTargets (JointTargets) per tick.
 
 Inputs per tick k (lockstep join; which are required depends on the mode, see
 modes.mode_inputs): SensorFrame (the clock, always), FootstepPlan (analytic),
@@ -6,7 +6,7 @@ StateEstimate (trunk attitude for the tilt compensation, every mode but open_loo
 LearnedOffsets (learning: its footstep and timing offsets go to the CPG, its ankle burst
 ``d_ankle`` onto the support ankle's pitch target, within the URDF limits). Latched:
 WalkCommand. A new SensorFrame episode (after a Reset), or ticks starting again (a restarted
-plant), restarts the CPG with its start-up ramp. In realtime timing every JointTargets carries
+plant), restarts the CPG with its start-up ramp. In realtime timing every PreviewedTargets carries
 a preview (``PREVIEW_ROWS`` rows ``PREVIEW_EVERY`` ticks apart: the CPG run on with the tick's inputs
 held) that the plant plays while the next targets are late; lockstep sends none.
 
@@ -20,7 +20,7 @@ import copy
 import msgspec
 import numpy as np
 
-from interfaces import (FootstepPlan, JointTargets, LearnedOffsets, SensorFrame, StateEstimate, WalkCommand, keys,
+from interfaces import (FootstepPlan, LearnedOffsets, PreviewedTargets, SensorFrame, StateEstimate, WalkCommand, keys,
                         mode_uses)
 from interfaces.robot import CONTROL_DT, JOINT_NAMES
 from model.robot import joint_limits
@@ -35,9 +35,9 @@ PREVIEW_ROWS, PREVIEW_EVERY = 4, 5  # realtime: a JointTargets preview of 4 rows
 
 
 class MotionNode:
-    """Messages in, JointTargets out around the CPG core (no I/O).
+    """Messages in, PreviewedTargets out around the CPG core (no I/O).
 
-    ``preview_rows`` > 0 adds a preview to every JointTargets: the CPG run on (a copy of it) for
+    ``preview_rows`` > 0 adds a preview to the targets: the CPG run on (a copy of it) for
     ``preview_rows`` x ``preview_every`` ticks with this tick's inputs held, one row every ``preview_every``
     ticks, for a realtime plant to play when the next targets are late (a stalled controller), rather than
     freeze the legs mid-step. The CPG itself is untouched by it."""
@@ -49,7 +49,7 @@ class MotionNode:
         self.preview_rows, self.preview_every = preview_rows, preview_every
 
     def tick(self, frame: SensorFrame, command: WalkCommand, plan: FootstepPlan | None = None,
-             offsets: LearnedOffsets | None = None, state: StateEstimate | None = None) -> JointTargets:
+             offsets: LearnedOffsets | None = None, state: StateEstimate | None = None) -> PreviewedTargets:
         if frame.episode != self.episode or frame.tick < self.last_tick:  # a Reset, or a restarted plant
             self.episode = frame.episode
             self.cpg.reset()
@@ -59,8 +59,8 @@ class MotionNode:
             attitude = (state.pitch, state.roll)
         q = self._step(self.cpg, CONTROL_DT, command, plan, offsets, attitude)
         preview = self._preview(command, plan, offsets, attitude) if self.preview_rows else []
-        return JointTargets(tick=frame.tick, t=frame.t, positions=q.tolist(), phase=float(self.cpg.phase),
-                            support=self.cpg.support, preview=preview, preview_every=self.preview_every)
+        return PreviewedTargets(tick=frame.tick, t=frame.t, positions=q.tolist(), phase=float(self.cpg.phase),
+                                support=self.cpg.support, preview=preview, preview_every=self.preview_every)
 
     def _step(self, cpg: CPG, dt: float, command: WalkCommand, plan: FootstepPlan | None,
               offsets: LearnedOffsets | None, attitude: tuple[float, float] | None, held: float = 0.0) -> np.ndarray:
