@@ -47,28 +47,28 @@ services:
     <<: *service
     command: ["service", "plant"]
     env_file: [secrets/plant.env]  # BIPED_ZENOH_USER / BIPED_ZENOH_PASSWORD of its role
-    healthcheck: {<<: *healthcheck, test: ["CMD", "nice", "-n", "19", "python", "-m", "services.runtime.health", "plant"]}
+    healthcheck: {<<: *healthcheck, test: ["CMD", "nice", "-n", "19", "python", "-m", "services.runtime.health", "plant", "--timeout", "5"]}
   estimation:
     <<: *service
     command: ["service", "estimation"]
     env_file: [secrets/estimation.env]
-    healthcheck: {<<: *healthcheck, test: ["CMD", "nice", "-n", "19", "python", "-m", "services.runtime.health", "estimation"]}
+    healthcheck: {<<: *healthcheck, test: ["CMD", "nice", "-n", "19", "python", "-m", "services.runtime.health", "estimation", "--timeout", "5"]}
   analytic:
     <<: *service
     command: ["service", "analytic"]
     env_file: [secrets/analytic.env]
-    healthcheck: {<<: *healthcheck, test: ["CMD", "nice", "-n", "19", "python", "-m", "services.runtime.health", "analytic"]}
+    healthcheck: {<<: *healthcheck, test: ["CMD", "nice", "-n", "19", "python", "-m", "services.runtime.health", "analytic", "--timeout", "5"]}
   learning:
     <<: *service
     command: ["service", "learning"]
     env_file: [secrets/learning.env]
     volumes: ["learned-models:/opt/biped/models"]  # the learner's saved versions survive restarts
-    healthcheck: {<<: *healthcheck, test: ["CMD", "nice", "-n", "19", "python", "-m", "services.runtime.health", "learning"]}
+    healthcheck: {<<: *healthcheck, test: ["CMD", "nice", "-n", "19", "python", "-m", "services.runtime.health", "learning", "--timeout", "5"]}
   motion:
     <<: *service
     command: ["service", "motion"]
     env_file: [secrets/motion.env]
-    healthcheck: {<<: *healthcheck, test: ["CMD", "nice", "-n", "19", "python", "-m", "services.runtime.health", "motion"]}
+    healthcheck: {<<: *healthcheck, test: ["CMD", "nice", "-n", "19", "python", "-m", "services.runtime.health", "motion", "--timeout", "5"]}
   campaign:
     # on demand, as the orchestrator, results in the `results` volume:
     #   docker compose -f docker/docker-compose.yml run --rm campaign \

@@ -102,7 +102,9 @@ class Compose:
                 return time.monotonic() - started
             if time.monotonic() - started > within:
                 logs = self("logs", "--tail", "20", check=False).stdout[-3000:]
-                raise AssertionError(f"not healthy within {within:.0f} s: {states}\n{logs}")
+                checks = {s: run(["docker", "inspect", "-f", "{{json .State.Health.Log}}", self.container(s)],
+                                 check=False).stdout[-600:] for s, v in states.items() if v != "healthy"}
+                raise AssertionError(f"not healthy within {within:.0f} s: {states}\nlast healthchecks: {checks}\n{logs}")
             time.sleep(1.0)
 
 
