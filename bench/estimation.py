@@ -18,8 +18,9 @@ rmse_com_m                  CoM in the support frame (x, y, z) vs truth: CoM min
                             foot's heading (flat foot: centre = ankle point + (0, +-0.02,
                             -0.04) in its yaw frame); per-axis in ``rmse_com_xyz_m``
 rmse_com_vel_m_s            CoM velocity (x, y, z), same frame; per-axis ``_xyz``
-step_size_err_mean_m, _rms  |S_E measured - S_E true| (x, y), truth from the foot frames
-                            at the exchange tick, in the old support foot's heading
+step_size_err_mean_m, _rms  |S_E measured - S_E true| (x, y); true: the new support foot
+                            frame at the exchange tick relative to where the old one stood
+                            (its last tick on the floor), in that foot's heading
 support_agreement           fraction of ticks on which the estimated support foot is in
                             floor contact
 support_agreement_single    same, over the single-support ticks only
@@ -102,6 +103,7 @@ def trial(duration: float, seed: int, pushes: list[tuple[float, float]], push_du
     settle = cpg_params.stand_time + cpg_params.ramp_time if settle is None else settle
     pending = sorted(pushes, key=lambda p: p[1])
     err_att, err_rate, err_com, err_vel, err_step = [], [], [], [], []
+    stood = [np.zeros(4), np.zeros(4)]  # each foot's pose at its last tick on the floor (x, y, z, yaw)
     agree, agree_single, n_single, steps, cpg_steps, costs = 0, 0, 0, 0, 0, []
     fall = None
     for _ in range(int(round(duration / dt))):
@@ -133,9 +135,12 @@ def trial(duration: float, seed: int, pushes: list[tuple[float, float]], push_du
             n_single += 1
             agree_single += ok
         cpg_steps += cpg.step_index - index_before
+        for foot, pose, on_floor in zip(stood, (gt.left_foot, gt.right_foot), contact):
+            if on_floor:
+                foot[:] = pose
         if e.step is not None:
             steps += 1
-            old, new = ((gt.right_foot, gt.left_foot) if e.step.new_support == "left" else (gt.left_foot, gt.right_foot))
+            old, new = (stood[1], gt.left_foot) if e.step.new_support == "left" else (stood[0], gt.right_foot)
             c, sn = math.cos(old[3]), math.sin(old[3])
             dx, dy = new[0] - old[0], new[1] - old[1]
             true_xy = np.array([c * dx + sn * dy, -sn * dx + c * dy])

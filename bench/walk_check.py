@@ -11,10 +11,13 @@
 
 ``--params`` overrides parameters as for every stack (e.g. the start-up robustness
 check: ``--params '{"cpg": {"ramp_time": 1.0}}'``). Episodes run in a pool of at most 2
-processes. In place it also reports the drift of the feet (m per minute, survived seeds).
+processes. In place it also reports the drift of the feet (survived seeds): over the whole episode (m per
+minute) and over its last minute (m; a learning mode learns online from zero, so this is the drift after
+``--duration`` - 60 s of learning).
 
     biped bench walk_check --json
     biped bench walk_check --modes analytic,open_loop --params '{"cpg": {"ramp_time": 1.0}}' --step-sizes "" --json
+    biped bench walk_check --modes analytic,learned --seeds 4 --duration 180 --step-sizes "" --json
 """
 
 from __future__ import annotations
@@ -50,11 +53,13 @@ def episode(job: tuple) -> dict:
     tr = rec.truth
     t = np.array([g.t for g in tr]) - tr[0].t
     lf, rf = np.array([g.left_foot for g in tr]), np.array([g.right_foot for g in tr])
-    steps = gait_metrics.find_steps(np.array([g.sole_heights for g in tr]), lf, rf)
+    steps = gait_metrics.find_steps(np.array([g.sole_heights for g in tr]), lf, rf,
+                                    np.array([g.contacts for g in tr]))
     steady = params.cpg.stand_time + params.cpg.ramp_time + 2.0
     lengths = np.array([s[0] for k, s in zip(steps.index, steps.length) if t[k] > steady])
     return {"mode": mode, "step_x": step_x, "seed": seed, "survived": rec.fall is None,
             "drift_m_per_min": round(gait_metrics.drift(lf, rf) / max(t[-1], 1e-9) * 60.0, 4),
+            "drift_last_min_m": round(gait_metrics.drift(lf[t >= t[-1] - 60.0], rf[t >= t[-1] - 60.0]), 4),
             "fall_time": None if rec.fall is None else round(float(rec.fall.t - tr[0].t), 2),
             "mean_step": round(float(lengths.mean()), 4) if len(lengths) else None,
             "steps": int(len(lengths))}
@@ -77,6 +82,7 @@ def check(modes: list[str], seeds: int = 10, duration: float = 60.0, step_sizes:
                                                           if r["mean_step"] is not None])), 4)
                if any(r["mean_step"] is not None for r in inplace) else None,
                "in_place_drift_m_per_min": [r["drift_m_per_min"] for r in inplace if r["survived"]],
+               "in_place_drift_last_min_m": [r["drift_last_min_m"] for r in inplace if r["survived"]],
                "forward": {}}
         for sx in step_sizes:
             fw = [r for r in results[len(modes) * seeds:] if r["mode"] == m and r["step_x"] == sx]

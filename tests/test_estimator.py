@@ -141,3 +141,39 @@ def test_reset_and_bad_input():
         est.update(np.zeros(11), dt=DT, **UPRIGHT)
     with pytest.raises(ValueError):
         Estimator(EstimatorParams(attitude_source="magnetometer"))
+
+
+def test_step_sizes_are_measured_where_the_feet_stood():
+    """Closed loop (analytic, in place): S_E matches the ground-truth step from where the old support foot
+    stood to where the new one landed; by the exchange tick the old foot has begun its swing, so the truth
+    taken at that tick is shorter by millimetres, which S_E must not be."""
+    from orchestrator import gait_metrics
+    from orchestrator.inproc import InProcessStack
+
+    stack = InProcessStack("analytic")
+    first = stack.reset(3)
+    truth, events = [first], {}
+    for tick in stack.run():
+        truth.append(tick.truth)
+        if tick.step is not None:
+            events[len(truth) - 1] = tick.step
+        if tick.fall is not None or len(truth) > 1500:
+            break
+    assert tick.fall is None
+    feet = [np.array([getattr(g, f) for g in truth]) for f in ("left_foot", "right_foot")]
+    yaws = [np.array([getattr(g, f) for g in truth]) for f in ("left_yaw", "right_yaw")]
+    steps = gait_metrics.find_steps(np.array([g.sole_heights for g in truth]), *feet,
+                                    np.array([g.contacts for g in truth]))
+    forward = lambda v, yaw: np.cos(yaw) * v[0] + np.sin(yaw) * v[1]  # noqa: E731  (old foot's heading)
+    measured, stood, at_exchange = [], [], []
+    for i, length, support, lift_off in zip(steps.index, steps.length, steps.support, steps.lift_off):
+        near = [k for k in events if abs(k - i) <= 10 and k > 600]  # after the start-up ramp
+        if len(near) == 1 and events[near[0]].new_support == ("left", "right")[support]:
+            k, new, old, yaw = near[0], feet[support], feet[1 - support], yaws[1 - support]
+            measured.append(events[k].step_size[0])
+            stood.append(forward(length, yaw[lift_off]))
+            at_exchange.append(forward(new[k, :2] - old[k, :2], yaw[k]))
+    measured, stood, at_exchange = map(np.array, (measured, stood, at_exchange))
+    assert len(measured) >= 25
+    assert np.sqrt(np.mean((measured - stood) ** 2)) < 0.0015
+    assert np.mean(stood - at_exchange) > 0.002  # the swing start the estimator must leave out

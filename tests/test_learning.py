@@ -149,6 +149,28 @@ def test_quiet_steps_pull_the_learned_offset_back_to_zero():
     assert grads["sagittal"] < 0.0  # the relaxation target -W
 
 
+@pytest.mark.parametrize("quiet_target", ["command", "zero"])
+def test_quiet_steps_learn_the_steady_step_error_with_the_command_target(quiet_target):
+    """A robot that steps 7 mm longer than commanded on every unpushed step, with the usual trunk state, and
+    takes the learned offset as told: with ``quiet_target`` "command" W goes to -7 mm without overshooting,
+    so that its steps walk the command (most of the way in 120 steps: LWPR's regression averages its past
+    targets, so the last millimetres come slowly); with "zero" it stays at zero (that error is below the
+    quiet band)."""
+    gp = G.GradientParams(quiet_target=quiet_target)
+    learner = WalkLearner(LearnerParams(dimensions=("sagittal",), theta_source="com", eta=0.15, gradient=gp))
+    bias = 0.007
+    s = features(0.0, 0.0, 0.0, 0.0, "left", 0.2, (0.0, 0.0, 0.0), learner.params)
+    for _ in range(120):
+        w = query(learner.models, s, learner.params)[0]
+        learner.step_end([s] * 20, end(0.0, 0.0, 0.0, 0.0, bias + w, 0.0), end(0.0, 0.0, 0.05, 0.0, 0.11, 0.11))
+    assert abs(learner.xi_ref["sagittal"]) < 1e-9  # the lean is the usual one: every step is unpushed
+    w = query(learner.models, s, learner.params)[0]
+    if quiet_target == "command":
+        assert -bias - 0.0005 < w < -0.6 * bias
+    else:
+        assert abs(w) < 1e-4
+
+
 def test_saved_models_round_trip_and_carry_versions(tmp_path):
     learner = WalkLearner(LearnerParams())
     run_steps(learner, 8, 0.05, 0.2)

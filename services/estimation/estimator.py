@@ -66,7 +66,13 @@ CoM velocity        v_com = v_trunk + v_rel. v_trunk (trunk origin = IMU point):
 step event          S_E = new support foot frame (ankle point, on the floor)
                     relative to the old one in the old support frame (x, y m,
                     yaw rad; the CPG's footstep convention, in place
-                    ~ (0, +-hip width, 0)); theta_E = attitude at the exchange
+                    ~ (0, +-hip width, 0)), the median over the step's double
+                    support (the ticks after the swing foot rose where both
+                    soles are within ``level_band``): by the exchange the old
+                    foot has lifted and begun its swing, and measured then
+                    the step would come out short by that start (~4 mm on
+                    this robot); the exchange tick's value if the step had no
+                    double support. theta_E = attitude at the exchange
 ==================  ===========================================================
 
 Parameters (``EstimatorParams``)
@@ -84,6 +90,7 @@ exchange_height   0.003 m       swing foot must be this much lower than the
                                 support foot to take over (relative foot height
                                 noise is ~0.3 mm)
 min_step_time     0.15 s        minimum time between two support exchanges
+level_band        0.0015 m      both soles this level: double support (S_E)
 trunk_vel_tau     0.2 s         crossover of the trunk velocity filter: below
                                 1 / (2 pi tau) kinematics, above accelerometer
 rel_vel_tau       0.02 s        low-pass of the CoM-relative-to-trunk velocity
@@ -137,6 +144,7 @@ class EstimatorParams(Params):
     acc_tau: float = 1.0
     exchange_height: float = 0.003
     min_step_time: float = 0.15
+    level_band: float = 0.0015
     trunk_vel_tau: float = 0.2
     rel_vel_tau: float = 0.02
     initial_support: Literal["left", "right"] = "left"
@@ -242,6 +250,8 @@ class Estimator:
         self._rel_vel = np.zeros(3)  # CoM velocity relative to the trunk origin, support frame (m/s)
         self._time_in_step = 0.0
         self._step_index = 0
+        self._swung = False  # the swing foot has risen above level_band in this step
+        self._double_support: list[tuple[float, float, float]] = []  # new-minus-old foot (x, y, yaw), level ticks
 
     # ------------------------------------------------------------------ stages
     def _attitude(self, imu_quat, imu_gyro, imu_acc, dt: float) -> np.ndarray:
@@ -334,12 +344,20 @@ class Estimator:
             self._rel_vel += dt / (p.rel_vel_tau + dt) * (to_foot[sup] @ ((com_h - com_h_prev) / dt) - self._rel_vel)
         self._prev = (trunk_feet, com_h)
 
+        d_yaw = _wrap(headings[sw] - headings[sup])
+        ankle = to_foot[sup] @ (feet[sw][0] - feet[sup][0])
+        gap = feet[sw][3] - feet[sup][3]
+        if gap > p.level_band:
+            self._swung = True
+        elif self._swung and gap >= -p.level_band:
+            self._double_support.append((float(ankle[0]), float(ankle[1]), d_yaw))
+
         step = None
-        if feet[sw][3] < feet[sup][3] - p.exchange_height and self._time_in_step >= p.min_step_time:
-            d_yaw = _wrap(headings[sw] - headings[sup])
+        if gap < -p.exchange_height and self._time_in_step >= p.min_step_time:
             turn = _rz(-d_yaw)
             self._trunk_vel, self._rel_vel = turn @ self._trunk_vel, turn @ self._rel_vel
-            ankle = to_foot[sup] @ (feet[sw][0] - feet[sup][0])
+            size = np.median(self._double_support, axis=0) if self._double_support \
+                else np.array([ankle[0], ankle[1], d_yaw])
             step = StepEnd(
                 step_index=self._step_index,
                 new_support=SIDES[sw],
@@ -347,13 +365,14 @@ class Estimator:
                 theta_roll_e=-roll_rh,
                 theta_rate_pitch_e=pitch_rate,
                 theta_rate_roll_e=roll_rate,
-                step_size=np.array([ankle[0], ankle[1], d_yaw]),
+                step_size=size,
                 duration=self._time_in_step,
                 commanded=np.array(commanded_step, dtype=float),
                 com=com_feet[sw].copy(),
                 com_vel=self._trunk_vel + self._rel_vel,
             )
             self._support, self._step_index, self._time_in_step = sw, self._step_index + 1, 0.0
+            self._swung, self._double_support = False, []
             sup, sw = sw, sup
 
         return Estimate(

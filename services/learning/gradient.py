@@ -54,7 +54,13 @@ correction learned on pushed states and generalised by the broad receptive
 fields to quiet ones would stay there (with the analytic controller the sagittal
 offset saturated and quiet walking fell: docs/experiments/learning.md). On a
 step with |G| < quiet_band the target is therefore -W(x_i) (W relaxes to zero
-where nothing happens), as for the timing below.
+where nothing happens), as for the timing below; with ``quiet_target``
+"command", a quiet step that also ended with the usual lean (|xi_E - xi_ref| <
+quiet_band: nothing was caught in it) teaches its step error instead,
+G = -(S_E - S~), so that W settles where the steady steps walk the command. That
+is the robot's own tracking error, which the lean reference xi_ref cannot show
+(it is the running mean of the same steps): the analytic controller walking in
+place steps ~7 mm forward every step, 1.3-1.9 m per minute.
 
 Timing (s): stepping earlier is what catches a push early in a step, in either
 direction. G_T = -k_T max(0, |G| - deadband) over the larger of the sagittal and
@@ -79,7 +85,7 @@ Units: angles rad, rates rad/s, lengths m, time s. Defaults in GradientParams.
 from __future__ import annotations
 
 import math
-from typing import Annotated
+from typing import Annotated, Literal
 
 import msgspec
 from dataclasses import dataclass
@@ -108,7 +114,9 @@ class GradientParams(Params):
     # steps with |S_E - S~| above it do not walk the command (start-up ramp, capture steps): none either
     timing_gain: NonNegative = 1.5  # s/m, k_T
     timing_deadband: NonNegative = 0.02  # m
-    quiet_band: NonNegative = 0.02  # m, steps with |G| below this are "quiet": W relaxes to zero there (G_i = -W(x_i))
+    quiet_band: NonNegative = 0.02  # m, steps with |G| below this are "quiet" (see quiet_target)
+    quiet_target: Literal["zero", "command"] = "command"  # on quiet steps W relaxes to zero (G_i = -W(x_i)), or
+    # towards the offset that walks the command (G = -(S_E - S~))
     timing_direction: bool = False  # sooner only where sooner lowers |G|, later elsewhere (timing_sign)
     lean_deadband: Annotated[float, msgspec.Meta(ge=0.0, le=0.15)] = 0.0  # m, dead zone of the lean term xi_E - xi_ref
 
@@ -149,6 +157,13 @@ def step_gradient(s: StepEnd, xi_ref: float, source: str, p: GradientParams) -> 
     lean = math.copysign(max(abs(lean) - p.lean_deadband, 0.0), lean)
     g = lean - (s.step - s.commanded)
     return min(max(g, -p.max_step), p.max_step), xi
+
+
+def walks_its_own_error(lean: float, p: GradientParams) -> bool:
+    """Whether a quiet step (|G| < quiet_band) teaches its step error -(S_E - S~) rather than the relaxation
+    -W: with ``quiet_target`` "command", on a step that also ended with the usual lean (|xi_E - xi_ref| <
+    quiet_band, so no push was caught in it). A step that is quiet because it caught a lean relaxes."""
+    return p.quiet_target == "command" and abs(lean) < p.quiet_band
 
 
 def update_reference(xi_ref: float, xi: float, n_steps: int, p: GradientParams) -> float:

@@ -233,6 +233,7 @@ class WalkLearner:
         p, gp = self.params, self.params.gradient
         g_x, xi_x = G.step_gradient(sagittal, self.xi_ref["sagittal"], p.theta_source, gp)
         g_y, xi_y = G.step_gradient(lateral, self.xi_ref["lateral"], p.theta_source, gp)
+        leans = {"sagittal": xi_x - self.xi_ref["sagittal"], "lateral": xi_y - self.xi_ref["lateral"]}
         for axis, end, xi in (("sagittal", sagittal, xi_x), ("lateral", lateral, xi_y)):
             if abs(end.step - end.commanded) < gp.ref_gate:  # only steps that walk the command (not the ramp)
                 self.xi_ref[axis] = G.update_reference(self.xi_ref[axis], xi, self.n_reference[axis], gp)
@@ -252,7 +253,8 @@ class WalkLearner:
                 direction = G.timing_sign(g_x, g_y, sagittal, lateral, gp)
                 g = np.array([G.timing_gradient(g_x, g_y, w, gp, direction) for w in W])
             elif abs(grads[name]) < gp.quiet_band:
-                g = -W
+                end = sagittal if name == "sagittal" else lateral
+                g = np.full(len(W), -(end.step - end.commanded)) if G.walks_its_own_error(leans[name], gp) else -W
             else:
                 g = np.full(len(W), grads[name])
             grads[name] = float(np.mean(g))
