@@ -12,12 +12,13 @@
 ``--params`` overrides parameters as for every stack (e.g. the start-up robustness
 check: ``--params '{"cpg": {"ramp_time": 1.0}}'``). Episodes run in a pool of at most 2
 processes. In place it also reports the drift of the feet (survived seeds): over the whole episode (m per
-minute) and over its last minute (m; a learning mode learns online from zero, so this is the drift after
-``--duration`` - 60 s of learning).
+minute) and over its last minute (m). A learning mode's model stays at zero, unless ``--learn``: then it
+learns online from zero in every episode, and the last minute's drift is that after ``--duration`` - 60 s
+of learning.
 
     biped bench walk_check --json
     biped bench walk_check --modes analytic,open_loop --params '{"cpg": {"ramp_time": 1.0}}' --step-sizes "" --json
-    biped bench walk_check --modes analytic,learned --seeds 4 --duration 180 --step-sizes "" --json
+    biped bench walk_check --modes analytic,learned --learn --seeds 4 --duration 180 --step-sizes "" --json
 """
 
 from __future__ import annotations
@@ -41,14 +42,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--forward-duration", type=positive_float, default=20.0,
                         help="plant time of a forward trial, s")
     parser.add_argument("--workers", type=positive_int, default=2, help="processes (at most 2)")
+    parser.add_argument("--learn", action="store_true",
+                        help="learning modes learn online from zero in every episode (default: a zero model)")
     add_params_argument(parser)
 
 
 def episode(job: tuple) -> dict:
-    mode, step_x, params, seed, duration = job
-    from orchestrator.inproc import bench_stack
+    mode, step_x, params, seed, duration, learn = job
+    from orchestrator.inproc import InProcessStack, bench_stack
 
-    stack = bench_stack(mode, step_x, params)
+    stack = InProcessStack(mode, (step_x, 0.0, 0.0), params) if learn else bench_stack(mode, step_x, params)
     rec = stack.episode(seed, duration)
     tr = rec.truth
     t = np.array([g.t for g in tr]) - tr[0].t
@@ -67,13 +70,14 @@ def episode(job: tuple) -> dict:
 
 def check(modes: list[str], seeds: int = 10, duration: float = 60.0, step_sizes: list[float] = (0.03, 0.06),
           forward_seeds: int = 3, forward_duration: float = 20.0, params: StackParams = StackParams(),
-          workers: int = 2) -> dict:
-    jobs = [(m, 0.0, params, s, duration) for m in modes for s in range(seeds)]
-    jobs += [(m, sx, params, s, forward_duration) for m in modes for sx in step_sizes for s in range(forward_seeds)]
+          workers: int = 2, learn: bool = False) -> dict:
+    jobs = [(m, 0.0, params, s, duration, learn) for m in modes for s in range(seeds)]
+    jobs += [(m, sx, params, s, forward_duration, learn) for m in modes for sx in step_sizes
+             for s in range(forward_seeds)]
     t0 = time.monotonic()
     with Pool(max(1, min(workers, 2))) as pool:
         results = pool.map(episode, jobs, chunksize=1)
-    out: dict = {"duration_s": duration, "forward_duration_s": forward_duration}
+    out: dict = {"duration_s": duration, "forward_duration_s": forward_duration, "learn": learn}
     for m in modes:
         inplace = [r for r in results[: len(modes) * seeds] if r["mode"] == m]
         res = {"in_place_survived": sum(r["survived"] for r in inplace), "in_place_seeds": len(inplace),
@@ -101,7 +105,7 @@ def run(args: argparse.Namespace) -> dict:
     modes = [m.strip() for m in str(args.modes).split(",") if m.strip()]
     sizes = [float(v) for v in str(args.step_sizes).split(",") if v.strip()]
     return check(modes, args.seeds, args.duration, sizes, args.forward_seeds, args.forward_duration,
-                 params_from_args(args), args.workers)
+                 params_from_args(args), args.workers, args.learn)
 
 
 if __name__ == "__main__":
