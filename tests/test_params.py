@@ -42,7 +42,8 @@ def test_biped_params_prints_a_campaign_files_resolved_tree():
     assert out.returncode == 0, out.stderr
     expected = to_builtins(resolve(to_builtins(cf.load("campaigns/fig5.toml")[0].params), {"learner": {"eta": 0.2}}))
     assert json.loads(out.stdout) == expected
-    assert expected["learner"]["gradient"]["lean_deadband"] == 0.03 and expected["learner"]["eta"] == 0.2
+    assert expected["learner"]["gradient"]["timing_direction"] is True and expected["learner"]["capture_norm"] == 0.03
+    assert expected["learner"]["eta"] == 0.2
 
 
 @pytest.mark.parametrize("service", ["motion", "estimation", "analytic", "learning", "plant"])
