@@ -70,9 +70,10 @@ step event          S_E = new support foot frame (ankle point, on the floor)
                     support (the ticks after the swing foot rose where both
                     soles are within ``level_band``): by the exchange the old
                     foot has lifted and begun its swing, and measured then
-                    the step would come out short by that start (~4 mm on
-                    this robot); the exchange tick's value if the step had no
-                    double support. theta_E = attitude at the exchange
+                    the step would come out short by that start (4-7 mm in
+                    place under the analytic controller); the exchange tick's
+                    value if the step had no double support. theta_E =
+                    attitude at the exchange
 ==================  ===========================================================
 
 Parameters (``EstimatorParams``)
