@@ -303,7 +303,7 @@ def test_the_robot_profile_answers_a_datagram_from_the_host(stack):
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
             sock.settimeout(0.05)
             answer = None
-            deadline = time.monotonic() + 30
+            deadline = time.monotonic() + 60  # the controllers re-join a plant that restarts its ticks
             k = 0
             while answer is None and time.monotonic() < deadline:
                 k += 1  # the header's sequence number and the tick (docs/robot-protocol.md)
