@@ -43,11 +43,15 @@ class WalkCommand(Message, kw_only=True):
                 nominal foot separation; 0 = in place), yaw (rad/step); each within
                 the robot's reach interfaces.robot.STEP_REACH
     learning    whether the learning service updates its models (it still answers queries)
+    from_episode  the learning service learns (and explores) only in episodes from this one on:
+                the one a Reset sent after this command starts, so that the steps the robot takes
+                before the Reset do not change what it learns; 0 = at once
     """
 
     mode: Mode
     step_size: vector(3, -1.0, 1.0) = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
     learning: bool = True
+    from_episode: Count = 0
 
     def __post_init__(self) -> None:
         for axis, value, reach in zip("xy", self.step_size, STEP_REACH):

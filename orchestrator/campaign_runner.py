@@ -325,9 +325,10 @@ class BusBackend:
         if self.recordings is not None:
             self.recordings.poll()
         self.mode = mode
-        self.link.command(mode, (step_size, 0.0, 0.0), learning=learning)
-        self.link.reset(seed)
         self.episode += 1
+        # the learner learns from the Reset's episode on, not from what the robot steps until the Reset lands
+        self.link.command(mode, (step_size, 0.0, 0.0), learning=learning, from_episode=self.episode)
+        self.link.reset(seed)
         while True:
             ev = self._event()
             if isinstance(ev, GroundTruth) and ev.episode >= self.episode:

@@ -60,8 +60,10 @@ class RobotLink:
 
         return self.session.declare_subscriber(key, on_sample)
 
-    def command(self, mode: str, step_size=(0.0, 0.0, 0.0), learning: bool = True) -> None:
-        self._pubs["command"].put(encode(WalkCommand(tick=0, t=0.0, mode=mode, step_size=list(step_size), learning=learning)))
+    def command(self, mode: str, step_size=(0.0, 0.0, 0.0), learning: bool = True, from_episode: int = 0) -> None:
+        """WalkCommand; ``from_episode``: learn only from that episode on (the next Reset's, for a trial)."""
+        self._pubs["command"].put(encode(WalkCommand(tick=0, t=0.0, mode=mode, step_size=list(step_size),
+                                                     learning=learning, from_episode=from_episode)))
 
     def reset(self, seed: int) -> None:
         self._pubs["reset"].put(encode(Reset(tick=0, t=0.0, seed=seed)))

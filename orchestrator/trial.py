@@ -93,7 +93,7 @@ def record_trial(link: RobotLink, mode: str, step_size, seed: int, duration: flo
     """Run one episode on an up-and-running stack; ``episode`` is the number the Reset will start.
     ``check()`` names a dead process of the stack, or returns None (StackDied then; LocalStack.failure);
     ``on_truth(t)`` sees the plant time (s since the episode's start) of every ground-truth sample."""
-    link.command(mode, step_size)
+    link.command(mode, step_size, from_episode=episode)  # what the robot steps before the Reset teaches nothing
     link.reset(seed)
     while not (isinstance(first := next_event(link, check, 20.0), GroundTruth) and first.episode >= episode):
         pass

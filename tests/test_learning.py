@@ -410,11 +410,11 @@ def test_exploration_disturbs_every_nth_step_reproducibly_and_the_disturbed_step
     assert all(abs(d[0]) <= 0.05 and abs(d[1]) <= 0.02 and abs(d[2]) <= 0.04 for d in drawn if d)
     assert exploration(ExploreParams(), 1, 2, 0.45) is None  # all limits 0: no exploration
 
-    def walk(learning: bool):
+    def walk(learning: bool, from_episode: int = 0):
         """Steps 0-3 of episode 1 (support alternating every 10 ticks): offsets per tick, jobs per step."""
         p = LearnerParams(explore=replace(ex, every=2, start=1))
         node = LearningNode(p, WalkLearner(p).models)
-        cmd = WalkCommand(tick=0, t=0.0, mode="learned", learning=learning)
+        cmd = WalkCommand(tick=0, t=0.0, mode="learned", learning=learning, from_episode=from_episode)
         offsets, jobs = [], []
         for step in range(4):
             for k in range(10):
@@ -431,8 +431,11 @@ def test_exploration_disturbs_every_nth_step_reproducibly_and_the_disturbed_step
     assert offsets[10].d_step[1] == pytest.approx(d1[1])  # outward = +y: the right foot supports, the left swings
     assert offsets[5].d_step == [0.0, 0.0] and offsets[25].d_step == [0.0, 0.0]  # steps 0 and 2: untouched
     assert jobs[0] is not None and jobs[2] is not None and jobs[1] is None and jobs[3] is None
-    node, offsets, _ = walk(learning=False)  # a frozen learner does not explore
-    assert node.explored_steps == 0 and all(o.d_step == [0.0, 0.0] and o.d_time == 0.0 for o in offsets)
+    for frozen in (dict(learning=False), dict(learning=True, from_episode=2)):  # frozen, or not yet learning
+        node, offsets, jobs = walk(**frozen)  # neither explores nor learns
+        assert node.explored_steps == 0 and all(o.d_step == [0.0, 0.0] and o.d_time == 0.0 for o in offsets)
+        assert jobs == [None] * 4
+    assert walk(learning=True, from_episode=1)[0].explored_steps == 2  # from this episode on: learns at once
 
 
 def test_an_ankle_burst_pushes_the_robot_through_its_support_ankle_and_its_step_teaches():

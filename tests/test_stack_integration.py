@@ -55,13 +55,14 @@ def test_learning_in_lockstep_equals_the_in_process_stack(tmp_path, private_conf
     """learned_only from scratch, exploring (it disturbs its own steps), a push that fells the robot, then an
     episode with what it learned: the real services (update worker process, model files, async swap) give
     bit-identical trajectories to orchestrator.inproc, so lockstep learning runs do not depend on the
-    machine's speed."""
+    machine's speed. The command comes several steps before the first Reset: what the robot steps until
+    the Reset lands (a wall-clock time) teaches nothing (WalkCommand.from_episode)."""
     import zenoh
 
     from orchestrator.inproc import InProcessStack
     from orchestrator.link import RobotLink
     from orchestrator.stack import LocalStack, start_router, stop_pid_file
-    from interfaces import mode_services
+    from interfaces import StepEvent, mode_services
     from orchestrator.trial import record_trial, trajectory_hash
 
     episodes = [(1000, 7.5, [PushSpec(3.5, 6.2)]), (1001, 7.0, [])]
@@ -75,6 +76,12 @@ def test_learning_in_lockstep_equals_the_in_process_stack(tmp_path, private_conf
     session = zenoh.open(config.zenoh_config("client"))
     link = RobotLink(session, config.robot)
     try:
+        link.command("learned_only", from_episode=1)
+        stepped = 0
+        while stepped < 4:  # steps of episode 0 under the learning command
+            ev = link.next_event(20.0)
+            assert ev is not None, "the stack sent nothing for 20 s"
+            stepped += isinstance(ev, StepEvent) and ev.episode == 0
         served = [record_trial(link, "learned_only", (0.0, 0.0, 0.0), seed, duration, pushes, episode=i)
                   for i, (seed, duration, pushes) in enumerate(episodes, start=1)]
     finally:

@@ -70,9 +70,10 @@ def step_ends(ev: StepEvent, separation: float) -> tuple[G.StepEnd, G.StepEnd]:
     return sagittal, lateral
 
 
-def learns(command: WalkCommand) -> bool:
-    """Whether ``command`` has the learner learn (and explore): a learning mode with learning on."""
-    return command.learning and command.mode in LEARNING_MODES
+def learns(command: WalkCommand, episode: int) -> bool:
+    """Whether ``command`` has the learner learn (and explore) in ``episode``: a learning mode with learning
+    on, from its ``from_episode`` on."""
+    return command.learning and command.mode in LEARNING_MODES and episode >= command.from_episode
 
 
 class UpdateJob(NamedTuple):
@@ -198,7 +199,7 @@ class LearningNode:
             self.support, self.step_in_episode = e.support, self.step_in_episode + 1
             self.perturbation = exploration(self.params.explore, e.episode, self.step_in_episode,
                                             self.params.nominal_step_time) \
-                if learns(command) and self.fallen_at is None else None
+                if learns(command, e.episode) and self.fallen_at is None else None
             self.explored_steps += self.perturbation is not None
         p = self.params
         angles = com_angles(e.com, e.com_vel) if p.theta_source == "com" else (e.pitch, e.pitch_rate, e.roll, e.roll_rate)
@@ -238,7 +239,7 @@ class LearningNode:
         samples = self._take_samples(ev.tick)
         if any(s.explored for s in samples):
             return None
-        if learns(command) and ev.episode == self.episode and (self.fallen_at is None or ev.tick < self.fallen_at):
+        if learns(command, ev.episode) and ev.episode == self.episode and (self.fallen_at is None or ev.tick < self.fallen_at):
             return UpdateJob(samples, ev, ev.tick + self.update_delay)
         return None
 
@@ -267,7 +268,7 @@ class LearningNode:
                        theta_rate_roll_e=e.roll_rate, step_size=step, duration=e.time_in_step,
                        commanded=list(command.step_size), com=[e.com[0] - step[0], e.com[1] - step[1], e.com[2]],
                        com_vel=list(e.com_vel), episode=e.episode)
-        if learns(command):
+        if learns(command, fall.episode):
             return UpdateJob(samples, ev, fall.tick + self.update_delay)
         return None
 

@@ -125,16 +125,18 @@ class Service:
         self._subscribe(key, deliver)
 
     def on_command(self, handler: Handler) -> None:
-        """``on`` for the robot's WalkCommand, logging each change of mode, step size or learning switch."""
+        """``on`` for the robot's WalkCommand, logging each change of mode, step size or learning switch (and
+        the episode learning starts from)."""
         from interfaces import WalkCommand
 
         last: list[tuple | None] = [None]
 
         def latch(cmd: WalkCommand) -> None:
-            now = (cmd.mode, tuple(cmd.step_size), cmd.learning)
+            now = (cmd.mode, tuple(cmd.step_size), cmd.learning, cmd.from_episode)
             if now != last[0]:
-                log.info("%s: mode %s, step size %s m/step, learning %s", self.name, cmd.mode,
-                         [round(v, 4) for v in cmd.step_size], "on" if cmd.learning else "off")
+                since = f" from episode {cmd.from_episode}" if cmd.learning and cmd.from_episode else ""
+                log.info("%s: mode %s, step size %s m/step, learning %s%s", self.name, cmd.mode,
+                         [round(v, 4) for v in cmd.step_size], "on" if cmd.learning else "off", since)
                 last[0] = now
             handler(cmd)
 
