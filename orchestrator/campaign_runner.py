@@ -51,7 +51,7 @@ HOLDS_THAT_ARE_NO_FALL = frozenset({"command_timeout", "link_lost", "robot_resta
 CHECK_S = 0.1  # s: the processes and liveliness are checked this often while events flow, and after this silence
 ROUTER_RESTARTS = 3  # router deaths a campaign recovers from; the next one fails it
 START_FAILURES = 3  # consecutive failed stack starts of one worker that fail the campaign
-ROUTER_GRACE_S = 0.2  # s to let a dead router's exit show before blaming a service whose token vanished
+ROUTER_GRACE_S = 2.0  # s to let a dead router's exit show before blaming a service whose token vanished
 ATTACH_WAIT_S = 60.0  # s an attached stack may take to have every service of the mode alive
 
 
@@ -427,16 +427,28 @@ class ServiceBackend(BusBackend):
 
     def _failure(self) -> str | None:
         """A dead or frozen process of this worker's stack or of the campaign's router, in one line, or None."""
-        dead = self.router.failure() if self.router is not None else None
-        if dead is None and self.router is not None and self.router.generation != self.generation:
-            dead = self.router.deaths[self.generation]  # another worker already restarted the router it died of
+        dead = self._router_death()
         if dead is None and self.stack is not None:
-            dead = self.stack.failure(self.live.lost)
-            if dead is not None and self.router is not None:  # a dying router takes every token with it at once
-                time.sleep(ROUTER_GRACE_S)
-                dead = self.router.failure() or dead
+            dead = self.stack.failure()
+            if dead is None and self.live.lost:
+                # a token vanished while its process runs: a dying router takes every token with it at once, and
+                # a killed router can take a while to exit on a loaded machine
+                deadline = time.monotonic() + ROUTER_GRACE_S
+                while (dead := self._router_death()) is None and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                dead = dead or self.stack.failure(self.live.lost)
         elif dead is None and self.live.lost:
             dead = f"service {self.live.lost} of {self.robot} died"
+        return dead
+
+    def _router_death(self) -> str | None:
+        """Why the router of this backend's session died, or None: it is dead now, or another worker already
+        restarted it."""
+        if self.router is None:
+            return None
+        dead = self.router.failure()
+        if dead is None and self.router.generation != self.generation:
+            dead = self.router.deaths[self.generation]
         return dead
 
     def abort(self) -> None:
