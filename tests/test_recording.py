@@ -115,7 +115,7 @@ def test_view_follows_a_running_stack_and_saves_it(bus, tmp_path):
     try:
         out = tmp_path / "live.rrd"
         r = biped("view", "--robot", config.robot, "--save", str(out), "--duration", "3", env=env)
-        assert r.returncode == 0, r.stderr
+        assert r.returncode == 0, r.stderr + (tmp_path / config.robot / "plant.log").read_text()[-2000:]
         _serves_while_running_and_exits_after_its_duration(config.robot, env, duration=2.0)
         assert biped("walk", "--robot", config.robot, "--mode", "open_loop", env=env).returncode == 0
         assert biped("push", "--robot", config.robot, "6.0", env=env).returncode == 0
@@ -132,6 +132,14 @@ def test_view_follows_a_running_stack_and_saves_it(bus, tmp_path):
     assert "motion: mode open_loop, step size [0.0, 0.0, 0.0] m/step, learning on" in logs["motion"]
     assert re.search(r"push \d+ applied at tick \d+: 6.00 N s", logs["plant"]), logs["plant"]
     assert "fall at tick" in logs["plant"], logs["plant"]
+
+
+def test_view_of_a_robot_that_sends_nothing_says_so_in_one_line(bus, tmp_path):
+    config, env, _ = bus
+    r = biped("view", "--robot", "nobody", "--save", str(tmp_path / "x.rrd"), "--wait", "1", env=env)
+    assert r.returncode == 1 and r.stderr.count("\n") == 1, r.stderr
+    assert (f"robot nobody sent nothing in 1 s (is its plant running on {config.endpoints[0]}? "
+            "alive there: none of its services)") in r.stderr, r.stderr
 
 
 def _serves_while_running_and_exits_after_its_duration(robot: str, env: dict, duration: float) -> None:

@@ -21,12 +21,11 @@ from pathlib import Path
 
 import zenoh
 
+from interfaces import keys
 from orchestrator.arguments import positive_float
 from orchestrator.stack import endpoint_reachable
 from services.runtime.config import RuntimeConfig
 from services.runtime.security import CredentialsError, one_line
-
-WAIT_FIRST_S = 10.0  # s to wait for the robot's first message before giving up
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -39,6 +38,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--spawn", action="store_true", help="start the Rerun viewer here (default when a display exists)")
     parser.add_argument("--duration", type=positive_float, default=None,
                         help="stop after this many s of wall time (default: until Ctrl-C)")
+    parser.add_argument("--wait", type=positive_float, default=20.0,
+                        help="s to wait for the robot's first message before giving up (default %(default)s)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -89,9 +90,11 @@ def main(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     started = time.monotonic()
     try:
-        if not bus.seen.wait(WAIT_FIRST_S):
-            print(f"biped view: robot {config.robot} sent nothing in {WAIT_FIRST_S:.0f} s "
-                  f"(is its plant running on {config.endpoints[0]}?)", file=sys.stderr)
+        if not bus.seen.wait(args.wait):
+            alive = sorted({keys.service_of_alive_key(str(r.ok.key_expr)) for r in
+                            session.liveliness().get(keys.alive_all(config.robot), timeout=1.0) if r.ok is not None})
+            print(f"biped view: robot {config.robot} sent nothing in {args.wait:g} s (is its plant running on "
+                  f"{config.endpoints[0]}? alive there: {', '.join(alive) or 'none of its services'})", file=sys.stderr)
             return 1
         stop.wait(None if args.duration is None else max(0.0, args.duration - (time.monotonic() - started)))
     except KeyboardInterrupt:
