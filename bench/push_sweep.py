@@ -67,9 +67,7 @@ def episode(job: tuple) -> dict:
     rec = stack.episode(seed, at + after, pushes=[PushSpec(impulse, at)])
     tr = rec.truth
     t = np.array([g.t for g in tr]) - tr[0].t
-    steps = gait_metrics.find_steps(np.array([g.sole_heights for g in tr]),
-                                    np.array([g.left_foot for g in tr]), np.array([g.right_foot for g in tr]),
-                                    np.array([g.contacts for g in tr]))
+    steps = gait_metrics.steps_of(tr)
     later = [float(s[0]) for k, s in zip(steps.index, steps.length) if t[k] > at]
     exchanges = [ev.t - tr[0].t for ev in rec.steps if ev.t - tr[0].t <= at]
     return {"impulse": impulse, "survived": rec.fall is None,

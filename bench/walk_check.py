@@ -55,9 +55,8 @@ def episode(job: tuple) -> dict:
     rec = stack.episode(seed, duration)
     tr = rec.truth
     t = np.array([g.t for g in tr]) - tr[0].t
-    lf, rf = np.array([g.left_foot for g in tr]), np.array([g.right_foot for g in tr])
-    steps = gait_metrics.find_steps(np.array([g.sole_heights for g in tr]), lf, rf,
-                                    np.array([g.contacts for g in tr]))
+    lf, rf = gait_metrics.feet(tr)
+    steps = gait_metrics.steps_of(tr)
     steady = params.cpg.stand_time + params.cpg.ramp_time + 2.0
     lengths = np.array([s[0] for k, s in zip(steps.index, steps.length) if t[k] > steady])
     return {"mode": mode, "step_x": step_x, "seed": seed, "survived": rec.fall is None,

@@ -15,6 +15,7 @@ foot to its lift-off): slip.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,6 +55,16 @@ def find_steps(sole_heights: np.ndarray, left_foot: np.ndarray, right_foot: np.n
             support, peak, stood = swing, 0.0, i
     return Steps(np.array(idx, dtype=int), np.array(length).reshape(-1, 2), np.array(clearance),
                  np.array(new_support, dtype=int), np.array(lift_off, dtype=int))
+
+
+def feet(truth: Sequence) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) world positions of the left and the right foot of a ground-truth sequence (GroundTruth), m."""
+    return np.array([g.left_foot for g in truth]), np.array([g.right_foot for g in truth])
+
+
+def steps_of(truth: Sequence) -> Steps:
+    """``find_steps`` of a ground-truth sequence (GroundTruth: sole heights, feet, contacts)."""
+    return find_steps(np.array([g.sole_heights for g in truth]), *feet(truth), np.array([g.contacts for g in truth]))
 
 
 def support_creep(steps: Steps, left_foot: np.ndarray, right_foot: np.ndarray) -> np.ndarray:

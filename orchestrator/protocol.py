@@ -291,9 +291,7 @@ def measured(c: Campaign, push: PlannedPush, trial_id: int, at_tick: int, window
              fall: FallEvent | None, phase: float | None) -> PushResult:
     """The stored row of a push whose outcome window was watched."""
     tilt = np.array([np.hypot(g.trunk_rpy[0], g.trunk_rpy[1]) for g in window])
-    sole = np.array([g.sole_heights for g in window])
-    lf, rf = np.array([g.left_foot for g in window]), np.array([g.right_foot for g in window])
-    steps = gait_metrics.find_steps(sole, lf, rf, np.array([g.contacts for g in window]))
+    steps = gait_metrics.steps_of(window)
     t = np.array([g.t for g in window]) - window[0].t
     step_rows = []
     if c.record_steps:

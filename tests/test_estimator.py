@@ -160,10 +160,9 @@ def test_step_sizes_are_measured_where_the_feet_stood():
         if tick.fall is not None or len(truth) > 1500:
             break
     assert tick.fall is None
-    feet = [np.array([getattr(g, f) for g in truth]) for f in ("left_foot", "right_foot")]
+    feet = gait_metrics.feet(truth)
     yaws = [np.array([getattr(g, f) for g in truth]) for f in ("left_yaw", "right_yaw")]
-    steps = gait_metrics.find_steps(np.array([g.sole_heights for g in truth]), *feet,
-                                    np.array([g.contacts for g in truth]))
+    steps = gait_metrics.steps_of(truth)
     forward = lambda v, yaw: np.cos(yaw) * v[0] + np.sin(yaw) * v[1]  # noqa: E731  (old foot's heading)
     measured, stood, at_exchange = [], [], []
     for i, length, support, lift_off in zip(steps.index, steps.length, steps.support, steps.lift_off):
