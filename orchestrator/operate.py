@@ -5,7 +5,8 @@ For an operator at the host (or any machine on the Zenoh network) and a stack st
 orchestrator's role when credentials are configured), sends one message and, for push and
 reset, waits for the plant to confirm it:
 
-* ``walk``   WalkCommand (mode, step size, learning); latched by every controller, no reply;
+* ``walk``   WalkCommand (mode, step size, learning), latched by every controller; done when the
+             motion service's health says it holds it (sent again until then);
 * ``push``   Push scheduled ``--lead`` s after the plant's current tick; done when the plant's
              PushApplied arrives (a push it refuses, e.g. above its maximum, times out);
 * ``reset``  Reset with ``--seed``; done when ground truth of the new episode arrives.
@@ -29,6 +30,7 @@ from interfaces.robot import CONTROL_DT
 from orchestrator.arguments import non_negative_int, positive_float
 from orchestrator.link import RobotLink
 from services.runtime import health
+from services.runtime.command import describe
 from services.runtime.config import RuntimeConfig
 from services.runtime.security import CredentialsError, one_line
 
@@ -95,8 +97,16 @@ class Operator:
             WalkCommand(tick=0, t=0.0, mode=mode, step_size=size, learning=learning)
         except ValueError as exc:
             raise OperateError(f"--step-size: {str(exc).removeprefix('invalid: ').split(' - at ')[0]}") from None
-        self.link.command(mode, size, learning=learning)
-        return {"robot": self.config.robot, "mode": mode, "step_size": size, "learning": learning}
+        expected = describe(WalkCommand(tick=0, t=0.0, mode=mode, step_size=size, learning=learning))
+        deadline = time.monotonic() + self.timeout
+        while (left := deadline - time.monotonic()) > 0:
+            self.link.command(mode, size, learning=learning)  # latched: sending it again changes nothing
+            motion = health.ask(self.session, self.config.robot, "motion", timeout=min(1.0, left))
+            if motion is not None and motion.info.get("command") == expected:
+                return {"robot": self.config.robot, "mode": mode, "step_size": size, "learning": learning}
+            time.sleep(min(0.2, max(0.0, deadline - time.monotonic())))
+        raise OperateError(f"the motion service of {self.config.robot} does not hold the command {expected!r} after "
+                           f"{self.timeout:g} s: is it running?")
 
     def push(self, impulse: float, direction: list[float], duration: float, lead: float) -> dict:
         at = self.truth().tick + max(1, round(lead / CONTROL_DT))

@@ -67,6 +67,8 @@ def test_an_operator_walks_pushes_and_resets_a_running_robot(tmp_path, private_c
             assert json.loads(reset.stdout)["episode"] >= 1
 
             status = json.loads(biped(env, "status", "--json").stdout)
+            for controller in ("estimation", "analytic", "motion"):  # each holds the walk command
+                assert status["health"][controller]["info"]["command"] == "analytic 0.05,0,0 learning on"
             plant = status["health"]["plant"]
             assert plant["info"]["plant"] == "sim" and plant["info"]["state"] == "upright"
             assert plant["info"]["episode"] == str(json.loads(reset.stdout)["episode"])
@@ -79,6 +81,10 @@ def test_an_operator_walks_pushes_and_resets_a_running_robot(tmp_path, private_c
             assert status["health"]["plant"]["rejected"][keys.push("op")] == {"push_limit": 1}
             assert one_line_error(biped(env, "walk", "--mode", "analytic", "--step-size", "0.4")) == (
                 "biped walk: --step-size: step size x 0.4 beyond the robot's reach 0.25")
+            ghost = {**env, "BIPED_ROBOT": "ghost"}  # the router runs, no stack of that robot
+            assert one_line_error(biped(ghost, "walk", "--mode", "analytic", "--timeout", "2")) == (
+                "biped walk: the motion service of ghost does not hold the command 'analytic 0,0,0 learning on' "
+                "after 2 s: is it running?")
         finally:
             sub.undeclare()
             fall_sub.undeclare()

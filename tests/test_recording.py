@@ -129,7 +129,7 @@ def test_view_follows_a_running_stack_and_saves_it(bus, tmp_path):
     for name, text in logs.items():
         assert f"{name}: serving robot {config.robot} via {config.endpoints[0]}, realtime timing" in text, text
         assert f"{name}: stopping at tick" in text, text
-    assert "motion: mode open_loop, step size [0.0, 0.0, 0.0] m/step, learning on" in logs["motion"]
+    assert "motion: command open_loop 0,0,0 learning on" in logs["motion"]
     assert re.search(r"push \d+ applied at tick \d+: 6.00 N s", logs["plant"]), logs["plant"]
     assert "fall at tick" in logs["plant"], logs["plant"]
 

@@ -42,3 +42,10 @@ def startup_command(env: Mapping[str, str] = os.environ) -> WalkCommand:
         return WalkCommand(tick=0, t=0.0, mode=mode, step_size=(size + [0.0, 0.0])[:3], learning=learning == "1")
     except ValueError as exc:
         raise ParamsError(f"BIPED_STEP_SIZE: {str(exc).removeprefix('invalid: ').split(' - at ')[0]}") from None
+
+
+def describe(command: WalkCommand) -> str:
+    """A WalkCommand in one line, as a controller reports the one it holds (health ``info["command"]``)."""
+    size = ",".join(f"{v:g}" for v in command.step_size)
+    since = f" from episode {command.from_episode}" if command.learning and command.from_episode else ""
+    return f"{command.mode} {size} learning {'on' if command.learning else 'off'}{since}"

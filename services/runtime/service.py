@@ -126,18 +126,17 @@ class Service:
 
     def on_command(self, handler: Handler) -> None:
         """``on`` for the robot's WalkCommand, logging each change of mode, step size or learning switch (and
-        the episode learning starts from)."""
+        the episode learning starts from); health ``info["command"]`` says which one the service holds."""
         from interfaces import WalkCommand
+        from services.runtime.command import describe, startup_command
 
-        last: list[tuple | None] = [None]
+        self.info["command"] = describe(startup_command())  # what every controller holds until the first one
 
         def latch(cmd: WalkCommand) -> None:
-            now = (cmd.mode, tuple(cmd.step_size), cmd.learning, cmd.from_episode)
-            if now != last[0]:
-                since = f" from episode {cmd.from_episode}" if cmd.learning and cmd.from_episode else ""
-                log.info("%s: mode %s, step size %s m/step, learning %s%s", self.name, cmd.mode,
-                         [round(v, 4) for v in cmd.step_size], "on" if cmd.learning else "off", since)
-                last[0] = now
+            now = describe(cmd)
+            if now != self.info["command"]:
+                log.info("%s: command %s", self.name, now)
+                self.info["command"] = now
             handler(cmd)
 
         self.on(keys.command(self.robot), WalkCommand, latch)
