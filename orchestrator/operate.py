@@ -94,10 +94,9 @@ class Operator:
     def walk(self, mode: str, step_size: list[float], learning: bool) -> dict:
         size = (list(step_size) + [0.0, 0.0])[:3]
         try:
-            WalkCommand(tick=0, t=0.0, mode=mode, step_size=size, learning=learning)
+            expected = describe(WalkCommand(tick=0, t=0.0, mode=mode, step_size=size, learning=learning))
         except ValueError as exc:
             raise OperateError(f"--step-size: {str(exc).removeprefix('invalid: ').split(' - at ')[0]}") from None
-        expected = describe(WalkCommand(tick=0, t=0.0, mode=mode, step_size=size, learning=learning))
         deadline = time.monotonic() + self.timeout
         while (left := deadline - time.monotonic()) > 0:
             self.link.command(mode, size, learning=learning)  # latched: sending it again changes nothing

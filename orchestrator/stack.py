@@ -244,6 +244,12 @@ class StackDied(RuntimeError):
     """A process of a local stack died or froze (the message names it)."""
 
 
+def alive_services(session: zenoh.Session, robot: str, timeout: float = 1.0) -> set[str]:
+    """The services of ``robot`` whose liveliness token answers on ``session`` within ``timeout`` s."""
+    replies = session.liveliness().get(keys.alive_all(robot), timeout=timeout)
+    return {keys.service_of_alive_key(str(r.ok.key_expr)) for r in replies if r.ok is not None}
+
+
 class BusClient:
     """A client session for administration: liveliness and health queries."""
 
@@ -253,8 +259,7 @@ class BusClient:
         self.session = zenoh.open(config.zenoh_config("client", role=role))
 
     def alive(self, robot: str, timeout: float = 1.0) -> set[str]:
-        replies = self.session.liveliness().get(keys.alive_all(robot), timeout=timeout)
-        return {keys.service_of_alive_key(str(r.ok.key_expr)) for r in replies if r.ok is not None}
+        return alive_services(self.session, robot, timeout)
 
     def health(self, robot: str, service: str, timeout: float = 1.0) -> ServiceHealth | None:
         return health.ask(self.session, robot, service, timeout)

@@ -21,9 +21,8 @@ from pathlib import Path
 
 import zenoh
 
-from interfaces import keys
 from orchestrator.arguments import positive_float
-from orchestrator.stack import endpoint_reachable
+from orchestrator.stack import alive_services, endpoint_reachable
 from services.runtime.config import RuntimeConfig
 from services.runtime.security import CredentialsError, one_line
 
@@ -91,8 +90,7 @@ def main(args: argparse.Namespace) -> int:
     started = time.monotonic()
     try:
         if not bus.seen.wait(args.wait):
-            alive = sorted({keys.service_of_alive_key(str(r.ok.key_expr)) for r in
-                            session.liveliness().get(keys.alive_all(config.robot), timeout=1.0) if r.ok is not None})
+            alive = sorted(alive_services(session, config.robot))
             print(f"biped view: robot {config.robot} sent nothing in {args.wait:g} s (is its plant running on "
                   f"{config.endpoints[0]}? alive there: {', '.join(alive) or 'none of its services'})", file=sys.stderr)
             return 1
