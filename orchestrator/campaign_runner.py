@@ -45,8 +45,8 @@ from services.runtime.config import RuntimeConfig
 
 log = logging.getLogger("biped.campaign")
 STALL_S = 15.0  # wall seconds without ground truth = the stack is stuck
-#: a robot gateway's Holds that are not the consequence of a fall: the trial did not run as planned (invalid)
 TRUTH_WAIT_S = 10.0  # s an attached stack has to show ground truth (two realtime stacks on a 2-core host took over 5 s)
+#: a robot gateway's Holds that are not the consequence of a fall: the trial did not run as planned (invalid)
 HOLDS_THAT_ARE_NO_FALL = frozenset({"command_timeout", "link_lost", "robot_restarted", "unsafe_targets"})
 CHECK_S = 0.1  # s: the processes and liveliness are checked this often while events flow, and after this silence
 ROUTER_RESTARTS = 3  # router deaths a campaign recovers from; the next one fails it
