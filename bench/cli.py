@@ -39,8 +39,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from orchestrator.cli import print_result
 
-    from orchestrator.results import code_version
+    from orchestrator.provenance import code_version, environment
 
     result = importlib.import_module(args._bench_module).run(args)
-    print_result({**result, "code_version": code_version()}, args.json)
+    print_result({**result, "code_version": code_version(), "environment": environment()}, args.json)
     return 0

@@ -17,12 +17,15 @@ campaign  one row: name, file, file_hash (sha256 of the TOML), code_version
           (git describe, or the package version), spec (the validated campaign
           as JSON), params (the resolved parameter tree the stacks ran with, JSON:
           orchestrator/params.py), backend ("services" | "in-process"), started
-          (unix time)
+          (unix time), environment (JSON: Python, machine, numeric package
+          versions, numpy's SIMD targets: orchestrator/provenance.py; the
+          orchestrator's, which in process is the stacks' own)
 trials    one row per episode (Reset .. fall or end of its pushes): worker,
           robot, mode, seed, started, walking_fall (1 if the robot fell walking,
           before the push; the push was retried in a new trial), failure (why the
           stack failed during this trial, or NULL), code_version (of the run that
-          measured it: a --resume may run newer code than the campaign row's)
+          measured it: a --resume may run newer code than the campaign row's),
+          environment (its one-line label, ``environment_label``)
 pushes    one row per push: mode, repeat, push_index, trial_id, impulse (N s),
           direction_x/_y, duration (s), at_tick (plant tick of the push),
           phase (CPG gait phase at the push, rad), valid (0 if a service died
@@ -52,12 +55,13 @@ from __future__ import annotations
 import json
 import os
 import sqlite3
-import subprocess
 import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+
+from orchestrator.provenance import code_version, environment, environment_label
 
 PUSH_COLUMNS = ("mode, repeat, push_index, trial_id, impulse, direction_x, direction_y, duration, at_tick, phase, "
                 "valid, fell, time_to_fall, max_tilt, recovery_steps, step_sizes, wall_time, invalid_reason")
@@ -73,10 +77,10 @@ _STEP_DEFS = """step_index INTEGER,
 SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS campaign (
     id INTEGER PRIMARY KEY CHECK (id = 1), name TEXT, file TEXT, file_hash TEXT,
-    code_version TEXT, spec TEXT, params TEXT, backend TEXT, started REAL);
+    code_version TEXT, spec TEXT, params TEXT, backend TEXT, started REAL, environment TEXT);
 CREATE TABLE IF NOT EXISTS trials (
     id INTEGER PRIMARY KEY, worker INTEGER, robot TEXT, mode TEXT, seed INTEGER, started REAL,
-    walking_fall INTEGER NOT NULL DEFAULT 0, failure TEXT, code_version TEXT);
+    walking_fall INTEGER NOT NULL DEFAULT 0, failure TEXT, code_version TEXT, environment TEXT);
 CREATE TABLE IF NOT EXISTS pushes (
     id INTEGER PRIMARY KEY, {_PUSH_DEFS}, UNIQUE (mode, repeat, push_index));
 CREATE TABLE IF NOT EXISTS steps (
@@ -98,23 +102,6 @@ SQLITE_MAGIC = b"SQLite format 3\x00"
 
 class ResultStoreError(Exception):
     """A campaign database that cannot be opened, checked or written; the message is one line."""
-
-
-def code_version() -> str:
-    """``git describe --always --dirty`` of the code; outside a checkout BIPED_CODE_VERSION (set in the docker
-    image at build time), else the package version."""
-    try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent,
-                             capture_output=True, text=True, timeout=5)
-        if out.returncode == 0:
-            return out.stdout.strip()
-    except OSError:
-        pass
-    if os.environ.get("BIPED_CODE_VERSION", "unknown") != "unknown":
-        return os.environ["BIPED_CODE_VERSION"]
-    from importlib.metadata import version
-
-    return version("biped")
 
 
 @dataclass(frozen=True)
@@ -203,6 +190,7 @@ class ResultStore:
         self.path = out_dir / DB_NAME
         self._lock = threading.Lock()
         self.code_version = code_version()  # recorded with every trial this store writes
+        self.environment = environment()  # with the campaign row; its label with every trial
         if out_dir.exists() and not out_dir.is_dir():
             raise ResultStoreError(f"{out_dir}: not a folder")
         try:
@@ -229,8 +217,10 @@ class ResultStore:
                 columns = {row[1] for row in self._db.execute("PRAGMA table_info(pushes)")}
                 if "invalid_reason" not in columns:  # a database of an earlier version
                     self._db.execute("ALTER TABLE pushes ADD COLUMN invalid_reason TEXT")
-                if "code_version" not in {row[1] for row in self._db.execute("PRAGMA table_info(trials)")}:
-                    self._db.execute("ALTER TABLE trials ADD COLUMN code_version TEXT")
+                for table, column in (("trials", "code_version"), ("trials", "environment"),
+                                      ("campaign", "environment")):  # columns later versions added
+                    if column not in {row[1] for row in self._db.execute(f"PRAGMA table_info({table})")}:
+                        self._db.execute(f"ALTER TABLE {table} ADD COLUMN {column} TEXT")
         except BaseException:
             self._db.close()
             raise
@@ -270,9 +260,10 @@ class ResultStore:
     def write_campaign(self, name: str, file: str, file_hash: str, code_version: str, spec: dict, params: dict,
                        backend: str) -> None:
         with self._transaction("cannot store the campaign") as db:
-            db.execute("INSERT OR REPLACE INTO campaign VALUES (1, ?, ?, ?, ?, ?, ?, ?, ?)",
+            db.execute("INSERT OR REPLACE INTO campaign (id, name, file, file_hash, code_version, spec, params, "
+                       "backend, started, environment) VALUES (1, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                        (name, file, file_hash, code_version, json.dumps(spec), json.dumps(params), backend,
-                        time.time()))
+                        time.time(), json.dumps(self.environment)))
 
     def counts(self) -> tuple[int, int, int]:
         """(pushes stored, valid falls, invalid pushes)."""
@@ -297,8 +288,9 @@ class ResultStore:
 
     def new_trial(self, worker: int, robot: str, mode: str, seed: int) -> int:
         with self._transaction("cannot store a trial") as db:
-            cur = db.execute("INSERT INTO trials (worker, robot, mode, seed, started, code_version) "
-                             "VALUES (?, ?, ?, ?, ?, ?)", (worker, robot, mode, seed, time.time(), self.code_version))
+            cur = db.execute("INSERT INTO trials (worker, robot, mode, seed, started, code_version, environment) "
+                             "VALUES (?, ?, ?, ?, ?, ?, ?)", (worker, robot, mode, seed, time.time(), self.code_version,
+                                                              environment_label(self.environment)))
             return int(cur.lastrowid)
 
     def mark_walking_fall(self, trial_id: int) -> None:

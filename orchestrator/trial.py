@@ -163,10 +163,10 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
               seed: int = 0, config: RuntimeConfig | None = None, run_dir: Path | None = None,
               health: bool = False, params: StackParams = StackParams(), record: Path | None = None) -> dict:
     """Bring up a private stack with ``params``, run one trial, tear it down; the JSON-able result, with the
-    resolved parameters and the code version it was made with. ``record``: also write the trial's
+    resolved parameters, the code version and the numerical environment it was made with. ``record``: also write the trial's
     recording (Rerun .rrd) there."""
-    from orchestrator.results import code_version
     from orchestrator.params import to_builtins
+    from orchestrator.provenance import code_version, environment, environment_label
 
     config = config or RuntimeConfig.from_env(robot=f"trial{os.getpid()}")
     run_dir = run_dir or Path(tempfile.mkdtemp(prefix="biped-trial-"))
@@ -178,7 +178,7 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
     link = RobotLink(session, config.robot)
     live = Liveliness(session, config.robot)
     recording = None
-    version, tree = code_version(), to_builtins(params)
+    version, env, tree = code_version(), environment(), to_builtins(params)
     try:
         if record is not None:
             from orchestrator.recording.bus import DRAIN_S, FileRecording
@@ -186,7 +186,7 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
             recording = FileRecording(session, config.robot, record, dict(
                 command="biped trial", mode=mode, seed=seed, duration_s=duration, step_size_m=step_size,
                 pushes=", ".join(f"{p.impulse} N·s at {p.at} s along {p.direction}" for p in pushes) or "none",
-                code_version=version, params=tree), episode=1)  # the trial's episode (its Reset starts it)
+                code_version=version, environment=environment_label(env), params=tree), episode=1)  # the trial's episode (its Reset starts it)
             # the stack walks from its start: once the recorder hears it, it misses nothing of the trial
             if not recording.bus.wait_heard((SensorFrame, GroundTruth), RECORDER_READY_S):
                 raise StackDied(f"robot {config.robot}: the recorder heard no sensors or ground truth in "
@@ -210,7 +210,7 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
             result["handler_p99_ms"] = {s: round(h.handler_p99_ms, 3) for s, h in health_of.items()}
             result["deadline_misses"] = {s: h.deadline_misses for s, h in health_of.items()}
             admin.close()
-        result.update(code_version=version, params=tree)
+        result.update(code_version=version, environment=env, params=tree)
         if recording is not None:
             result["recording"] = str(record)
             if not drained:  # said, not hidden: the file ends before the trial did

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from orchestrator.provenance import environment_label
 from orchestrator.recording.reader import read_recording, robot_frames
 from orchestrator.recording.render import render
 from orchestrator.trial import PushSpec, run_trial
@@ -73,6 +74,7 @@ def test_a_trial_recording_holds_the_robot_its_footsteps_the_push_and_the_time_s
     assert len(steps.ticks) == recorded["estimated_steps"] >= 1
     info = entities["info"].static["TextDocument:text"][0]
     assert f"**code_version**: {recorded['code_version']}" in info and "**mode**: learned" in info
+    assert f"**environment**: {environment_label(recorded['environment'])}" in info
 
 
 def test_a_replay_has_the_expected_frames_and_size_and_the_robot_moves(trial_recording, tmp_path):

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from orchestrator.provenance import environment, environment_label
 from orchestrator.report import (choose_bins, fall_curve, fit_logistic, paired_falls, step_profile,
                                  steps_to_settle, wilson_interval, write_report)
 from orchestrator.results import PushResult, ResultStore
@@ -138,7 +139,7 @@ def test_files_written(campaign):
     json.dumps(summary)  # plain values only
     md = Path(summary["report"]).read_text(encoding="utf-8")
     for text in ("synthetic", "ab" * 32, "v0-test", "fig4_fall_probability.png", "fig5_after_push.png",
-                 "| analytic | 300 | 5 |"):
+                 "| analytic | 300 | 5 |", f"- environment: {environment_label(environment())}\n"):
         assert text in md
 
 

@@ -5,6 +5,7 @@ CLI in a subprocess up to the point where it would start one, or run_and_report 
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import sqlite3
@@ -19,6 +20,7 @@ import pytest
 
 from orchestrator import campaign as cf
 from orchestrator import campaign_cli
+from orchestrator.provenance import environment, environment_label
 from orchestrator.results import DB_NAME, PushResult, ResultStore, ResultStoreError
 
 @pytest.fixture
@@ -117,11 +119,13 @@ def test_a_database_of_the_earlier_schema_gets_the_invalid_reason_column(tmp_pat
 
 def test_every_trial_records_the_code_version_that_measured_it_and_the_report_names_others(tmp_path):
     from orchestrator.report.data import read_campaign
-    from orchestrator.report.markdown import _other_versions
+    from orchestrator.report.markdown import _other_environments, _other_versions
 
-    con = sqlite3.connect(tmp_path / DB_NAME)  # a trials table of the earlier schema, one old trial
+    con = sqlite3.connect(tmp_path / DB_NAME)  # tables of the earlier schema, one old trial
     con.execute("CREATE TABLE trials (id INTEGER PRIMARY KEY, worker INTEGER, robot TEXT, mode TEXT, seed INTEGER, "
                 "started REAL, walking_fall INTEGER NOT NULL DEFAULT 0, failure TEXT)")
+    con.execute("CREATE TABLE campaign (id INTEGER PRIMARY KEY CHECK (id = 1), name TEXT, file TEXT, file_hash TEXT, "
+                "code_version TEXT, spec TEXT, params TEXT, backend TEXT, started REAL)")
     con.execute("INSERT INTO trials (worker, mode) VALUES (0, 'open_loop')")
     con.commit()
     con.close()
@@ -130,9 +134,31 @@ def test_every_trial_records_the_code_version_that_measured_it_and_the_report_na
     store.new_trial(0, "r0", "open_loop", 1)
     store.new_trial(0, "r0", "open_loop", 2)
     store.close()
+    con = sqlite3.connect(tmp_path / DB_NAME)  # a --resume in another numerical environment
+    con.execute("INSERT INTO trials (worker, mode, environment) VALUES (1, 'open_loop', 'Python 3.12.1 aarch64')")
+    con.commit()
+    con.close()
     campaign, _ = read_campaign(tmp_path / DB_NAME)
     assert campaign.trial_code_versions == {store.code_version: 2} and store.code_version
     assert _other_versions(campaign) == f" (trials also measured with `{store.code_version}`: 2)"
+    label = environment_label(environment())
+    assert campaign.environment == label and campaign.trial_environments == {label: 2, "Python 3.12.1 aarch64": 1}
+    assert _other_environments(campaign) == " (trials also measured in Python 3.12.1 aarch64: 1)"
+
+
+def test_the_environment_names_the_numeric_packages_and_numpys_kernels():
+    import numpy
+    from numpy._core._multiarray_umath import __cpu_dispatch__
+
+    env = environment()
+    assert env["packages"]["numpy"] == numpy.__version__ and env["packages"]["dartpy"]
+    assert f"numpy {numpy.__version__} (SIMD " in environment_label(env)
+    assert set(env["numpy_simd"]) <= set(__cpu_dispatch__)
+    # numpy's kernels follow NPY_DISABLE_CPU_FEATURES: with every dispatch target off, only its baseline runs
+    code = "import json; from orchestrator.provenance import numpy_simd; print(json.dumps(numpy_simd()))"
+    off = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=Path(__file__).parents[1],
+                         env={**os.environ, "NPY_DISABLE_CPU_FEATURES": " ".join(__cpu_dispatch__)})
+    assert json.loads(off.stdout) == []
 
 
 # ------------------------------------------------------------------ 2. learning runs replay exactly
@@ -313,7 +339,7 @@ def test_a_corrupt_trials_page_is_found_by_the_integrity_check(tmp_path, campaig
     pages, page_size = leaf_pages(db, "trials")
     assert len(pages) >= 3
     data = bytearray(db.read_bytes())
-    at = (pages[len(pages) // 2] - 1) * page_size + page_size // 2  # the middle of a trials page
+    at = (pages[len(pages) // 2] - 1) * page_size + 8  # a trials page's cell pointers, after its 8-byte header
     data[at:at + 64] = b"\xa5" * 64
     db.write_bytes(bytes(data))
     assert checks(db)[1] != "ok"

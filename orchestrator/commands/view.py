@@ -66,7 +66,7 @@ def main(args: argparse.Namespace) -> int:
         return 2
     from orchestrator.recording.bus import BusRecorder
     from orchestrator.recording.writer import Recorder
-    from orchestrator.results import code_version
+    from orchestrator.provenance import code_version
 
     stream = rr.RecordingStream(APPLICATION, recording_id=f"{config.robot}-live-{int(time.time())}")
     if args.save:

@@ -51,8 +51,11 @@ def compare_campaigns(first: Path, second: Path) -> dict:
         raise CompareError(f"{first} and {second} hold different campaigns ({ca.name} {ca.file_hash[:12]} vs "
                            f"{cb.name} {cb.file_hash[:12]})")
     modes = [m for m in pa if m in pb]
-    return {"campaign": ca.name, "first": {"dir": str(first), "backend": ca.backend, "code_version": ca.code_version},
-            "second": {"dir": str(second), "backend": cb.backend, "code_version": cb.code_version},
+    return {"campaign": ca.name,
+            "first": {"dir": str(first), "backend": ca.backend, "code_version": ca.code_version,
+                      "environment": ca.environment},
+            "second": {"dir": str(second), "backend": cb.backend, "code_version": cb.code_version,
+                       "environment": cb.environment},
             "modes": {m: _mode(pa[m], pb[m]) for m in modes}}
 
 
@@ -64,6 +67,8 @@ def format_comparison(c: dict) -> str:
         return f"{r['falls']}/{r['pushes']} = {r['fall_rate']:.0%} [{r['ci95'][0]:.0%}, {r['ci95'][1]:.0%}]"
 
     lines = [f"campaign {c['campaign']}: first = {c['first']['backend']}, second = {c['second']['backend']}", "",
+             *([f"environments differ: first {c['first']['environment']}; second {c['second']['environment']}", ""]
+               if c["first"]["environment"] != c["second"]["environment"] else []),
              "| mode | impulse (N·s) | first: falls [95 % CI] | second: falls [95 % CI] | intervals overlap | "
              "paired: only first / only second fell, McNemar p |", "|---|---|---|---|---|---|"]
     for mode, m in c["modes"].items():

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from orchestrator.provenance import environment_label
+
 
 @dataclass(frozen=True)
 class Campaign:
@@ -22,6 +24,8 @@ class Campaign:
     backend: str  # "services" | "in-process"
     params: dict | None  # the resolved parameter tree the stacks ran with (orchestrator/params.py)
     trial_code_versions: dict[str, int] = field(default_factory=dict)  # code version -> trials it measured
+    environment: str = "not recorded"  # the numerical environment's label (orchestrator/provenance.py)
+    trial_environments: dict[str, int] = field(default_factory=dict)  # environment label -> trials it measured
     exploration: dict[str, Exploration] = field(default_factory=dict)  # learning mode -> its self-exploration
     learn_from_pushes: bool = True  # False: the learners were frozen from their first push on
 
@@ -67,15 +71,18 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
         raise FileNotFoundError(path)
     db = sqlite3.connect(path)
     try:
-        row = db.execute("SELECT name, file, file_hash, code_version, backend, params, spec FROM campaign "
-                         "WHERE id = 1").fetchone()
+        columns = {table: {r[1] for r in db.execute(f"PRAGMA table_info({table})")} for table in ("campaign", "trials")}
+        environment = ", environment" if "environment" in columns["campaign"] else ", NULL"
+        row = db.execute("SELECT name, file, file_hash, code_version, backend, params, spec" + environment +
+                         " FROM campaign WHERE id = 1").fetchone()
         tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
         explored = [] if "explorations" not in tables else db.execute(
             "SELECT mode, COUNT(DISTINCT repeat), COUNT(*), SUM(walked), SUM(fell) FROM explorations "
             "WHERE discarded IS NULL GROUP BY mode").fetchall()
         walking = dict(db.execute("SELECT mode, SUM(walking_fall) FROM trials GROUP BY mode"))
-        versions = {} if "code_version" not in {r[1] for r in db.execute("PRAGMA table_info(trials)")} else dict(
-            db.execute("SELECT code_version, COUNT(*) FROM trials WHERE code_version IS NOT NULL GROUP BY code_version"))
+        versions, environments = ({} if column not in columns["trials"] else dict(db.execute(
+            f"SELECT {column}, COUNT(*) FROM trials WHERE {column} IS NOT NULL GROUP BY {column}"))
+            for column in ("code_version", "environment"))
         invalid = dict(db.execute("SELECT mode, COUNT(*) FROM pushes WHERE valid != 1 OR valid IS NULL GROUP BY mode"))
         valid = db.execute("SELECT mode, repeat, push_index, impulse, fell, recovery_steps, step_sizes, trial_id "
                            "FROM pushes WHERE valid = 1 ORDER BY id").fetchall()
@@ -93,6 +100,7 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
         steps.setdefault(mode, {}).setdefault(push_id, []).append((sx - cx, pitch))
     spec = json.loads(row[6]) if row and row[6] else {}
     campaign = Campaign(*row[:5], json.loads(row[5]) if row[5] else None, versions,
+                        environment_label(json.loads(row[7])) if row[7] else "not recorded", environments,
                         {m: Exploration(int(runs), int(n), float(walked), int(falls))
                          for m, runs, n, walked, falls in explored},
                         bool(spec.get("explore", {}).get("learn_from_pushes", True))) if row else \

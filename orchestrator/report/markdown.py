@@ -20,6 +20,7 @@ def _header(campaign: Campaign, db_name: str, summary: dict[str, dict]) -> list[
             f"- campaign file: `{campaign.file}`",
             f"- file hash (sha256): `{campaign.file_hash}`",
             f"- code version: `{campaign.code_version}`{_other_versions(campaign)}, backend: {campaign.backend}",
+            f"- environment: {campaign.environment}{_other_environments(campaign)}",
             "- parameters: the resolved tree is stored in the database (`SELECT params FROM campaign`); "
             "`biped params --campaign FILE` prints it for the file",
             f"- database: `{db_name}` (only pushes with valid = 1 count)", "",
@@ -117,6 +118,14 @@ def document(campaign: Campaign, db_name: str, summary: dict[str, dict], paired:
     if learning:
         lines += _learning(learning)
     return "\n".join(lines)
+
+
+def _other_environments(campaign) -> str:
+    """Other numerical environments that measured trials (a --resume elsewhere), with their trial counts."""
+    others = {e: n for e, n in campaign.trial_environments.items() if e != campaign.environment}
+    if not others:
+        return ""
+    return " (trials also measured in " + "; ".join(f"{e}: {n}" for e, n in sorted(others.items())) + ")"
 
 
 def _other_versions(campaign) -> str:
