@@ -9,10 +9,10 @@ BASE_IMAGE ?= biped-base:bookworm
 
 .PHONY: demo test venv clean docker-base docker-wheels docker-image
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[view,test]'
+	$(BIN)/pip install --quiet -c constraints.txt -e '.[view,test]'
 	$(BIN)/python -c "from services.learning.lwpr.kernel import compile_now; compile_now()"
 	touch $(STAMP)
 
@@ -29,7 +29,7 @@ docker-base:
 	docker/base/build.sh $(BASE_IMAGE)
 
 docker-wheels: $(STAMP)
-	$(BIN)/pip wheel --quiet --wheel-dir docker/wheels . "setuptools>=77" wheel && rm -rf docker/wheels/biped-*.whl build
+	$(BIN)/pip wheel --quiet -c constraints.txt --wheel-dir docker/wheels . "setuptools>=77" wheel && rm -rf docker/wheels/biped-*.whl build
 
 docker-image: docker-base docker-wheels
 	docker build --quiet -f docker/Dockerfile --build-arg BASE_IMAGE=$(BASE_IMAGE) \

@@ -4,18 +4,19 @@
 #   docker build -f docker/Dockerfile --build-arg BASE_IMAGE=biped-base:bookworm .   # offline: make docker-image
 # BASE_IMAGE: a Debian-like image with python3 (3.11) and its venv module. dartpy needs libGL.so.1 and
 # libX11.so.6: installed with apt unless the base has them. docker/wheels: the wheels of an offline install
-# (`make docker-wheels`); when it holds none, pip uses PyPI.
+# (`make docker-wheels`); when it holds none, pip uses PyPI. Either way constraints.txt pins the versions.
 ARG BASE_IMAGE=python:3.11-slim
 
 # --- build: the virtual environment, dependencies first (a layer a code change does not rebuild) ---
 FROM ${BASE_IMAGE} AS build
 COPY docker/wheels/ /tmp/wheels/
-COPY pyproject.toml /tmp/pyproject.toml
+COPY pyproject.toml constraints.txt /tmp/
 RUN python3 -m venv /opt/venv \
     && if ls /tmp/wheels/*.whl >/dev/null 2>&1; then offline="--no-index --find-links /tmp/wheels"; fi \
     && python3 -c "import tomllib; print(*tomllib.load(open('/tmp/pyproject.toml', 'rb'))['project']['dependencies'], sep='\n')" \
         > /tmp/requirements.txt \
-    && /opt/venv/bin/pip install --no-cache-dir $offline -r /tmp/requirements.txt "setuptools>=77" wheel
+    && /opt/venv/bin/pip install --no-cache-dir $offline -c /tmp/constraints.txt -r /tmp/requirements.txt \
+        "setuptools>=77" wheel
 COPY pyproject.toml README.md /src/
 COPY interfaces /src/interfaces
 COPY model /src/model
