@@ -16,11 +16,12 @@ def _fmt(v: float | None, spec: str = ".2f") -> str:
 
 
 def _header(campaign: Campaign, db_name: str, summary: dict[str, dict]) -> list[str]:
+    whose = "" if campaign.backend == "in-process" else " of the orchestrator (the services may run in another)"
     return [f"# Push campaign report: {campaign.name}", "",
             f"- campaign file: `{campaign.file}`",
             f"- file hash (sha256): `{campaign.file_hash}`",
             f"- code version: `{campaign.code_version}`{_other_versions(campaign)}, backend: {campaign.backend}",
-            f"- environment: {campaign.environment}{_other_environments(campaign)}",
+            f"- environment{whose}: {campaign.environment}{_other_environments(campaign)}",
             "- parameters: the resolved tree is stored in the database (`SELECT params FROM campaign`); "
             "`biped params --campaign FILE` prints it for the file",
             f"- database: `{db_name}` (only pushes with valid = 1 count)", "",
