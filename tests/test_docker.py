@@ -315,7 +315,14 @@ def test_the_robot_profile_answers_a_datagram_from_the_host(stack):
                     answer = msg if isinstance(msg, JointTargets) else None
                 except socket.timeout:
                     pass
-        assert answer is not None, "no JointTargets came back through the gateway's UDP port"
+        if answer is None:  # what the bus and the logs say, for the one who reads the failure
+            bus = status(stack)
+            health = {s: h and {k: h.get(k) for k in ("tick", "info", "msgs_in", "deadline_misses", "rejected")}
+                      for s, h in bus["health"].items()}
+            logs = stack("logs", "--no-color", "--tail", "15", "plant", "motion", "estimation", files=files,
+                         check=False).stdout[-4000:]
+            pytest.fail(f"no JointTargets came back through the gateway's UDP port in 60 s ({k} frames sent); "
+                        f"alive {bus['alive']}, stalled {bus['stalled']}; health {health}\n{logs}")
         assert len(answer.positions) == 12 and answer.tick <= k
     finally:
         stack("up", "-d", "--no-build", "plant")  # back to the simulator
