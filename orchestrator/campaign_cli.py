@@ -196,7 +196,7 @@ def _measure(c: campaign_file.Campaign, store: ResultStore, file: Path, file_has
     from interfaces import LEARNING_MODES
     from orchestrator.campaign_runner import CampaignFailed, PushRecordings, run_campaign
     from orchestrator.params import to_builtins
-    from orchestrator.provenance import code_version, environment, environment_label
+    from orchestrator.provenance import code_version
 
     params = to_builtins(c.params)
     stored = store.campaign_record()
@@ -221,8 +221,8 @@ def _measure(c: campaign_file.Campaign, store: ResultStore, file: Path, file_has
     print(f"campaign {c.name}: {len(pending)} pushes to run ({len(done)} already stored), {n_workers} workers -> {out}"
           f"{explore_note}", flush=True)
     recordings = PushRecordings(c, record, out / "recordings", dict(
-        command=f"biped campaign run {file}", campaign=c.name, code_version=code_version(),
-        environment=environment_label(environment()), params=params)) \
+        command=f"biped campaign run {file}", campaign=c.name, code_version=store.code_version,
+        environment=store.environment_label, params=params)) \
         if record else None
     if pending:
         started = time.monotonic()

@@ -190,7 +190,8 @@ class ResultStore:
         self.path = out_dir / DB_NAME
         self._lock = threading.Lock()
         self.code_version = code_version()  # recorded with every trial this store writes
-        self.environment = environment()  # with the campaign row; its label with every trial
+        self.environment = environment()  # with the campaign row
+        self.environment_label = environment_label(self.environment)  # with every trial
         if out_dir.exists() and not out_dir.is_dir():
             raise ResultStoreError(f"{out_dir}: not a folder")
         try:
@@ -289,8 +290,8 @@ class ResultStore:
     def new_trial(self, worker: int, robot: str, mode: str, seed: int) -> int:
         with self._transaction("cannot store a trial") as db:
             cur = db.execute("INSERT INTO trials (worker, robot, mode, seed, started, code_version, environment) "
-                             "VALUES (?, ?, ?, ?, ?, ?, ?)", (worker, robot, mode, seed, time.time(), self.code_version,
-                                                              environment_label(self.environment)))
+                             "VALUES (?, ?, ?, ?, ?, ?, ?)",
+                             (worker, robot, mode, seed, time.time(), self.code_version, self.environment_label))
             return int(cur.lastrowid)
 
     def mark_walking_fall(self, trial_id: int) -> None:

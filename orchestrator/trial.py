@@ -163,8 +163,8 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
               seed: int = 0, config: RuntimeConfig | None = None, run_dir: Path | None = None,
               health: bool = False, params: StackParams = StackParams(), record: Path | None = None) -> dict:
     """Bring up a private stack with ``params``, run one trial, tear it down; the JSON-able result, with the
-    resolved parameters, the code version and the numerical environment it was made with. ``record``: also write the trial's
-    recording (Rerun .rrd) there."""
+    resolved parameters, the code version and the numerical environment it was made with. ``record``: also
+    write the trial's recording (Rerun .rrd) there."""
     from orchestrator.params import to_builtins
     from orchestrator.provenance import code_version, environment, environment_label
 
@@ -186,7 +186,8 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
             recording = FileRecording(session, config.robot, record, dict(
                 command="biped trial", mode=mode, seed=seed, duration_s=duration, step_size_m=step_size,
                 pushes=", ".join(f"{p.impulse} N·s at {p.at} s along {p.direction}" for p in pushes) or "none",
-                code_version=version, environment=environment_label(env), params=tree), episode=1)  # the trial's episode (its Reset starts it)
+                code_version=version, environment=environment_label(env), params=tree),
+                episode=1)  # the trial's episode (its Reset starts it)
             # the stack walks from its start: once the recorder hears it, it misses nothing of the trial
             if not recording.bus.wait_heard((SensorFrame, GroundTruth), RECORDER_READY_S):
                 raise StackDied(f"robot {config.robot}: the recorder heard no sensors or ground truth in "

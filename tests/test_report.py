@@ -139,7 +139,8 @@ def test_files_written(campaign):
     json.dumps(summary)  # plain values only
     md = Path(summary["report"]).read_text(encoding="utf-8")
     for text in ("synthetic", "ab" * 32, "v0-test", "fig4_fall_probability.png", "fig5_after_push.png",
-                 "| analytic | 300 | 5 |", f"- environment of the orchestrator (the services may run in another): {environment_label(environment())}\n"):
+                 "| analytic | 300 | 5 |",
+                 f"- environment of the orchestrator (the services may run in another): {environment_label(environment())}\n"):
         assert text in md
 
 

@@ -156,7 +156,8 @@ def test_the_environment_names_the_numeric_packages_and_numpys_kernels():
     assert set(env["numpy_simd"]) <= set(__cpu_dispatch__)
     # numpy's kernels follow NPY_DISABLE_CPU_FEATURES: with every dispatch target off, only its baseline runs
     code = "import json; from orchestrator.provenance import numpy_simd; print(json.dumps(numpy_simd()))"
-    off = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=Path(__file__).parents[1],
+    off = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).parents[1],
                          env={**os.environ, "NPY_DISABLE_CPU_FEATURES": " ".join(__cpu_dispatch__)})
     assert json.loads(off.stdout) == []
 
