@@ -24,6 +24,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "walk_check": ("bench.walk_check", "walking acceptance: survival in place (60 s x 10 seeds), forward step-size error"),
     "learn-probe": ("bench.learn_probe", "Fig. 6: learned_only from scratch, falls over repeated pushes per seed"),
     "replay": ("bench.replay", "recordings: their cost to a trial, read-back and GIF / MP4 render speed"),
+    "mode_switch": ("bench.mode_switch", "a walk command switched on a walking robot: where it goes (in-process stack)"),
     "chaos": ("bench.chaos", "a small service campaign while each stack process and the router is killed, stopped"),
 }
 
