@@ -18,11 +18,16 @@ import time
 from multiprocessing import Pool
 
 from interfaces.robot import CONTROL_DT
-from orchestrator.arguments import positive_float, positive_int
+from orchestrator.arguments import non_negative_int, positive_float, positive_int
 from orchestrator.params import add_params_argument, params_from_args, to_builtins
 
 MODES = ["open_loop", "analytic", "learned", "learned_only"]
 BACKWARDS_M = 1.0  # m of CoM travel against a forward command that count as running away
+
+
+def ticks(text: str) -> list[int]:
+    """argparse type of ``--ticks``: comma-separated whole numbers >= 0."""
+    return [non_negative_int(v.strip()) for v in text.split(",") if v.strip()]
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -31,7 +36,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--to", dest="to_mode", default="analytic", choices=MODES,
                         help="mode of the command sent at the switch (default %(default)s)")
     parser.add_argument("--step-size", type=float, default=0.05, help="sagittal step size of that command, m/step")
-    parser.add_argument("--ticks", default="100,200,300,400,600,700,800,900",
+    parser.add_argument("--ticks", type=ticks, default="100,200,300,400,600,700,800,900",
                         help="comma-separated control ticks of the switch (default %(default)s)")
     parser.add_argument("--duration", type=positive_float, default=20.0, help="s walked after the switch")
     parser.add_argument("--workers", type=positive_int, default=2, help="processes (at most 2)")
@@ -57,12 +62,11 @@ def switched(job: tuple) -> dict:
 
 
 def run(args: argparse.Namespace) -> dict:
-    ticks = [int(v) for v in str(args.ticks).split(",") if v.strip()]
     params = params_from_args(args)
     t0 = time.monotonic()
     with Pool(max(1, min(args.workers, 2))) as pool:
         results = pool.map(switched, [(args.from_mode, args.to_mode, args.step_size, params, n, args.duration)
-                                      for n in ticks], chunksize=1)
+                                      for n in args.ticks], chunksize=1)
     backwards = [r["tick"] for r in results if args.step_size > 0 and r["travel_m"] is not None
                  and r["travel_m"] < -BACKWARDS_M]
     return {"from": args.from_mode, "to": args.to_mode, "step_size": args.step_size, "duration_s": args.duration,
