@@ -39,7 +39,8 @@ from orchestrator.link import Liveliness, RobotLink
 from orchestrator.params import service_env
 from orchestrator.protocol import Block, StackFailure, blocks, run_block
 from orchestrator.results import PushResult, ResultStore, ResultStoreError
-from orchestrator.stack import LocalStack, endpoint_reachable, proc_state, start_router, stop_process
+from orchestrator.stack import (LocalStack, endpoint_reachable, proc_state, start_router, stop_pid_file,
+                               stop_process)
 from services.runtime import health
 from services.runtime.config import RuntimeConfig
 
@@ -66,6 +67,9 @@ class RouterKeeper:
         self.config, self.run_dir = config, run_dir
         self.endpoint = config.endpoints[0]
         self.lock = threading.Lock()
+        # a router still named in run_dir is a killed orchestrator's (this campaign resumed), dying on its leash:
+        # stop it now, or this campaign would connect to it and lose it a moment later
+        stop_pid_file(run_dir / "router.pid")
         self.proc = start_router(config, run_dir, leash=True)  # None: a router that this campaign did not start
         self.generation = 0  # +1 per restart: sessions of an older generation are reopened
         self.restarts = 0

@@ -183,12 +183,21 @@ def assert_stepping(compose: Compose, seconds: float) -> bool:
     return upright
 
 
+#: 5-s windows of walking in place, one of which r0 must stay upright in: the realtime compose stack falls
+#: walking in place now and then (once in ~6.5 min here, docs/results/deployment.md: ~1 % of the windows);
+#: a fall in three windows in a row is a stack that does not walk again, not chance
+WALK_AGAIN_TRIES = 3
+
+
 def assert_walking_again(compose: Compose) -> None:
-    """After a reset if it fell: r0 upright and stepping in real time for 5 s."""
-    if plant_of(status(compose))["info"]["state"] == "fallen":
-        biped(compose.host_env, "reset")
-    assert_stepping(compose, 5.0)
-    assert plant_of(status(compose))["info"]["state"] == "upright"
+    """r0 upright and stepping in real time for 5 s, after a reset whenever it is down; a window with a fall
+    is tried again (``WALK_AGAIN_TRIES`` in all), and each fall is printed."""
+    for attempt in range(1, WALK_AGAIN_TRIES + 1):
+        if plant_of(status(compose))["info"]["state"] == "fallen":
+            biped(compose.host_env, "reset")
+        if assert_stepping(compose, 5.0) and plant_of(status(compose))["info"]["state"] == "upright":
+            return
+    pytest.fail(f"r0 fell in each of {WALK_AGAIN_TRIES} 5-s windows of walking in place after a reset")
 
 
 def test_compose_stack_walks_in_real_time_and_obeys_the_host(stack):
@@ -301,20 +310,23 @@ def test_the_robot_profile_answers_a_datagram_from_the_host(stack):
         assert plant_of(status(stack))["info"]["plant"] == "gateway"
         port = int(stack.env["BIPED_GATEWAY_PORT"])
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-            sock.settimeout(0.05)
             answer = None
-            deadline = time.monotonic() + 60  # the controllers re-join a plant that restarts its ticks
+            start = time.monotonic()
+            deadline = start + 60  # the controllers re-join a plant that restarts its ticks
             k = 0
             while answer is None and time.monotonic() < deadline:
                 k += 1  # the header's sequence number and the tick (docs/robot-protocol.md)
                 sock.sendto(pack(SensorFrame(tick=k, t=k * 0.01, episode=0, joint_pos=[0.0] * 12,
                                              joint_vel=[0.0] * 12, imu_quat=[1.0, 0.0, 0.0, 0.0],
                                              imu_gyro=[0.0] * 3, imu_acc=[0.0, 0.0, 9.81]), k), ("127.0.0.1", port))
-                try:
-                    msg = unpack(sock.recvfrom(2048)[0]).msg
-                    answer = msg if isinstance(msg, JointTargets) else None
-                except socket.timeout:
-                    pass
+                # a robot's control loop: one frame per 10 ms tick (faster ticks are from the future: rejected)
+                while answer is None and (wait := start + k * 0.01 - time.monotonic()) > 0:
+                    sock.settimeout(wait)
+                    try:
+                        msg = unpack(sock.recvfrom(2048)[0]).msg
+                        answer = msg if isinstance(msg, JointTargets) else None
+                    except socket.timeout:
+                        pass
         if answer is None:  # what the bus and the logs say, for the one who reads the failure
             bus = status(stack)
             health = {s: h and {k: h.get(k) for k in ("tick", "info", "msgs_in", "deadline_misses", "rejected")}
