@@ -294,7 +294,10 @@ class BusBackend:
     def _open(self, generation: int) -> None:
         """The backend's bus session, link and liveliness watch (reopened after a router restart)."""
         self.generation = generation
-        self.session = zenoh.open(self.config.zenoh_config("client"))
+        try:
+            self.session = zenoh.open(self.config.zenoh_config("client"))
+        except zenoh.ZError as exc:
+            raise CampaignFailed(f"{self.robot}: no session with the router {self.config.endpoints[0]}: {exc}") from None
         self.link = RobotLink(self.session, self.robot)
         self.live = Liveliness(self.session, self.robot)
         self.last_event: tuple[str, float] = ("nothing", time.monotonic())  # (what, when: monotonic s)

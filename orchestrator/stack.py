@@ -156,7 +156,8 @@ def start_service(name: str, config: RuntimeConfig, run_dir: Path, extra_env: di
 
 
 def stop_pid_file(pid_path: Path, timeout: float = 3.0) -> bool:
-    """SIGTERM the process of a pid file, SIGKILL after ``timeout``; True if one was running."""
+    """SIGTERM (and SIGCONT, for a stopped one) the process of a pid file, SIGKILL after ``timeout``; True if
+    one was running."""
     try:
         pid = int(pid_path.read_text())
     except (OSError, ValueError):
@@ -164,22 +165,32 @@ def stop_pid_file(pid_path: Path, timeout: float = 3.0) -> bool:
     pid_path.unlink(missing_ok=True)
     try:
         os.kill(pid, signal.SIGTERM)
+        os.kill(pid, signal.SIGCONT)
     except ProcessLookupError:
         return False
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            os.kill(pid, 0)
-            if _is_zombie(pid):
-                break
-        except ProcessLookupError:
-            return True
-        time.sleep(0.02)
+    if _wait_gone(pid, timeout):
+        return True
     try:
         os.kill(pid, signal.SIGKILL)
     except ProcessLookupError:
-        pass
+        return True
+    _wait_gone(pid, 2.0)  # it lets go of its ports (a router's) only when it is gone
     return True
+
+
+def _wait_gone(pid: int, timeout: float) -> bool:
+    """Whether process ``pid`` is gone (or a zombie) within ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            os.kill(pid, 0)
+            if _is_zombie(pid):
+                return True
+        except ProcessLookupError:
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.02)
 
 
 def _is_zombie(pid: int) -> bool:

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from orchestrator import campaign as cf
+from orchestrator.stack import proc_state
 
 def write(tmp_path: Path, text: str) -> Path:
     p = tmp_path / "c.toml"
@@ -173,6 +174,28 @@ def test_sigkill_orchestrator_then_resume_stores_every_push_once(tmp_path, priva
         text, _ = again.communicate(timeout=240)
         assert again.returncode == 0, text
         assert [r[1] for r in rows(out)] == list(range(6))
+    finally:
+        kill_tree_leftovers(out)
+
+
+@pytest.mark.integration
+def test_a_resumed_campaign_replaces_the_killed_orchestrators_router(tmp_path, private_config, tiny_campaign):
+    """The killed orchestrator's router still listens when the resume starts (here: stopped, so that its leash
+    cannot end it first); the resumed campaign stops it and runs on its own router."""
+    out, env = tmp_path / "out", campaign_env(private_config, tmp_path)
+    path = tiny_campaign(push={"count": 3})
+    proc = start_campaign(path, out, env)
+    try:
+        wait_rows(out, 1, proc, timeout=180)
+        old_router = int((out / "logs" / "router.pid").read_text())
+        os.kill(old_router, signal.SIGSTOP)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        again = start_campaign(path, out, env, "--resume")
+        text, _ = again.communicate(timeout=240)
+        assert again.returncode == 0, text
+        assert [r[1] for r in rows(out)] == list(range(3))
+        assert proc_state(old_router) in (None, "Z"), f"the old router {old_router} still runs"
     finally:
         kill_tree_leftovers(out)
 
