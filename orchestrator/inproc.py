@@ -3,7 +3,7 @@
 Every message still goes through the codec (encode, then decode), so what runs
 here is exactly what the services exchange.
 
-plant (SimPlant) -> estimation (EstimationNode) -> analytic (plan_for) and
+plant (SimPlant) -> estimation (EstimationNode) -> analytic (AnalyticNode) and
 learning (LearningNode; each step's update made at once and swapped in at its due tick, as in lockstep) -> motion
 (MotionNode) -> plant, tick by tick, exactly the lockstep order. Built from one
 ``StackParams`` tree, as the services are. ``InProcessBackend`` runs the campaign
@@ -28,7 +28,7 @@ from orchestrator.params import StackParams
 from orchestrator.protocol import RecentPhases, StackFailure
 from orchestrator.trial import PushSpec, Recording
 from plant.sim.service import SimPlant
-from services.analytic.service import plan_for
+from services.analytic.service import AnalyticNode
 from services.estimation.service import EstimationNode
 from services.learning.learner import WalkLearner
 from services.learning.service import LearningNode, UpdateJob, step_ends
@@ -67,6 +67,7 @@ class InProcessStack:
         p = self.params
         self.plant = SimPlant(p.sim, 0)
         self.estimation = EstimationNode(p.estimator)
+        self.analytic = AnalyticNode(p.capture_step)
         self.motion = MotionNode(p.cpg)
         self.learner = WalkLearner(p.learner)
         self.learning_node = LearningNode(p.learner, copy.deepcopy(self.learner.models))
@@ -106,7 +107,7 @@ class InProcessStack:
             frame = wire(self.plant.sensor_frame())
             state, step = self.estimation.tick(frame, self.command)
             state, step = wire(state), step and wire(step)
-            plan = wire(plan_for(state, self.command, self.params.capture_step)) \
+            plan = wire(self.analytic.tick(state, self.command)) \
                 if mode_uses(self.mode, "analytic") else None
             learning = mode_uses(self.mode, "learning")
             offsets = wire(self.learning_node.tick(state, self.command)) if learning else None

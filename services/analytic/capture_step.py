@@ -71,6 +71,9 @@ exchange_lag        s      0.08   estimator exchange after the CPG's (kinematic)
 sagittal_gain       --     0.5    footstep gain on the momentum step deviation
 push_gain           --     1.3    ... beyond push_threshold (capture steps)
 push_threshold      m      0.03   deviation where push_gain takes over
+runaway_steps       --     3      steps in a row beyond the unstable deviation
+                                  (``unstable_deviation``) after which
+                                  push_gain is off (kinematic law; see there)
 kinematic_max_...   m      0.25   kinematic_max_step_x, kinematic_min_step_time
                     s      0.20   (0.20 s): max_step_x, min_step_time of the
                                   kinematic law (the LIPM values are kept for
@@ -190,6 +193,7 @@ class CaptureStepParams(Params):
     sagittal_gain: float = 0.5
     push_gain: float = 1.3
     push_threshold: float = 0.03
+    runaway_steps: int = 3
     kinematic_max_step_x: float = 0.25
     kinematic_min_step_time: float = 0.20
 
@@ -197,6 +201,14 @@ class CaptureStepParams(Params):
     def omega(self) -> float:
         """omega = sqrt(C), 1/s."""
         return lipm.omega(self.C)
+
+    @property
+    def unstable_deviation(self) -> float:
+        """e* = push_threshold (push_gain - sagittal_gain) / (push_gain - 1), m: the step deviation the kinematic
+        law repeats (gain(e*) = e*); beyond it a deviation the body follows grows step by step (inf if
+        push_gain <= 1)."""
+        k, k2, e0 = self.sagittal_gain, self.push_gain, self.push_threshold
+        return e0 * (k2 - k) / (k2 - 1.0) if k2 > 1.0 else float("inf")
 
     @property
     def lateral_apex(self) -> float:
@@ -217,6 +229,7 @@ class CaptureStepInput:
     step_x: float = 0.0
     step_y: float = 0.0
     step_yaw: float = 0.0
+    runaway: int = 0  # steps in a row that ended beyond unstable_deviation on one side (AnalyticNode counts)
 
 
 @dataclass(frozen=True)
@@ -236,6 +249,7 @@ class StepPlan:
     yaw_saturated: bool
     zmp_x_saturated: bool
     zmp_y_saturated: bool
+    deviation: float = 0.0  # m: the kinematic law's momentum step deviation e at this tick (0 for "lipm")
 
     @property
     def saturated(self) -> bool:
@@ -392,6 +406,15 @@ def kinematic_step(inp: CaptureStepInput, params: CaptureStepParams = CaptureSte
     earlier (not before min_step_time): at the T where S reaches the limit.
     Lateral: the nominal step width (foot_separation + |S~_y| on the side of
     motion). The ZMP outputs are 0 (the CPG does not realize them).
+
+    Runaway guard (this project's addition): where the body follows the feet, a
+    deviation e maps to about gain(e) at the next step, which repeats at
+    e* = ``unstable_deviation`` (8 cm) and grows beyond it: a steady run
+    (measured: 0.3 m/s backwards under an in-place command after a switch from
+    open loop) is as consistent as the command. A push is a transient: once
+    ``runaway_steps`` steps in a row have ended beyond e* on one side
+    (``inp.runaway``), the footstep is S~ + sagittal_gain e, which walks the
+    deviation back, until a step ends inside e* again.
     """
     p = msgspec.structs.replace(params, max_step_x=params.kinematic_max_step_x, min_step_time=params.kinematic_min_step_time)
     w = p.omega
@@ -401,14 +424,19 @@ def kinematic_step(inp: CaptureStepInput, params: CaptureStepParams = CaptureSte
     x = inp.x - p.com_offset_x + inp.v_x * p.latency
     v = inp.v_x
     k, k2, e0 = p.sagittal_gain, p.push_gain, p.push_threshold
+    if inp.runaway >= p.runaway_steps:
+        k2 = k
     T = lateral.time_remaining
 
     def gain(e: float) -> float:
         return k * e + (k2 - k) * float(np.sign(e)) * max(abs(e) - e0, 0.0)
 
-    def footstep(T: float) -> float:
+    def deviation(T: float) -> float:
         c = 0.5 + 1.0 / (w * max(t + T, p.min_step_time))
-        return sx + gain((x + v * (T + 1.0 / w)) / c - sx)
+        return (x + v * (T + 1.0 / w)) / c - sx
+
+    def footstep(T: float) -> float:
+        return sx + gain(deviation(T))
 
     step = footstep(T)
     timing_sat = lateral.timing_saturated
@@ -427,7 +455,7 @@ def kinematic_step(inp: CaptureStepInput, params: CaptureStepParams = CaptureSte
                     footstep_y=lateral.footstep_y, footstep_yaw=lateral.footstep_yaw, zmp_x=0.0,
                     zmp_y=lateral.zmp_y, timing_saturated=timing_sat, step_x_saturated=step_x_sat,
                     step_y_saturated=lateral.step_y_saturated, yaw_saturated=lateral.yaw_saturated,
-                    zmp_x_saturated=False, zmp_y_saturated=lateral.zmp_y_saturated)
+                    zmp_x_saturated=False, zmp_y_saturated=lateral.zmp_y_saturated, deviation=deviation(T))
 
 
 def plan_step(inp: CaptureStepInput, params: CaptureStepParams = CaptureStepParams()) -> StepPlan:
