@@ -1,4 +1,5 @@
-"""`plan_for`, the analytic service's tick: message in, message out, the rest point applied once."""
+"""`plan_for`, the analytic law's tick: message in, message out, the rest point applied once; `AnalyticNode`, the
+service's tick, and the runaway guard it counts the steps for."""
 
 from dataclasses import astuple, replace
 
@@ -8,7 +9,7 @@ import pytest
 
 from interfaces import StateEstimate, WalkCommand
 from services.analytic.capture_step import CaptureStepInput, CaptureStepParams, capture_step, plan_step
-from services.analytic.service import plan_for
+from services.analytic.service import MAX_GAP_TICKS, AnalyticNode, plan_for
 
 P = CaptureStepParams()
 
@@ -49,3 +50,32 @@ def test_the_lipm_law_measures_from_the_rest_point():
     inp = CaptureStepInput(x=0.01, v_x=0.1, y=-0.04, v_y=0.05, support="left", elapsed=0.1)
     moved = replace(inp, x=inp.x + 0.02, y=inp.y - 0.01)  # swing side of a left support is -y
     assert astuple(capture_step(moved, shifted)) == pytest.approx(astuple(capture_step(inp, at_foot)), abs=1e-12)
+
+
+COMMAND = WalkCommand(tick=0, t=0.0, mode="analytic")
+
+
+def moving(k: int, v_x: float, episode: int = 0) -> StateEstimate:
+    """Tick k of a robot at v_x m/s whose support changes every 30 ticks (left first)."""
+    return msgspec.structs.replace(estimate(0.0, -0.05, "left" if k // 30 % 2 == 0 else "right",
+                                            elapsed=(k % 30) * 0.01, v_x=v_x), tick=k, t=k * 0.01, episode=episode)
+
+
+def test_the_analytic_node_counts_a_run_of_steps_and_starts_again_on_a_gap_a_new_episode_or_a_quiet_step():
+    node = AnalyticNode(P)
+    for k in range(1, 91):  # step ends at ticks 30, 60, 90, each 0.35 m/s backwards: beyond -e*
+        node.tick(moving(k, -0.35), COMMAND)
+    assert node.run == -P.runaway_steps
+    assert node.tick(moving(91, -0.35), COMMAND) == plan_for(moving(91, -0.35), COMMAND, P, runaway=3)
+    assert plan_for(moving(91, -0.35), COMMAND, P) != plan_for(moving(91, -0.35), COMMAND, P, runaway=3)
+    node.tick(moving(92 + MAX_GAP_TICKS, -0.35), COMMAND)
+    assert node.run == 0  # a gap (another mode ran): counted from zero
+    for k in range(1, 91):
+        node.tick(moving(k, -0.35, episode=1), COMMAND)
+    assert node.run == -P.runaway_steps
+    for k in range(91, 151):  # the run stopped: the step ending at 120 ended inside e*
+        node.tick(moving(k, 0.0, episode=1), COMMAND)
+    assert node.run == 0
+    for k in range(1, 91):  # a new episode starts the count again, and a run the other way counts up
+        node.tick(moving(k, 0.35, episode=2), COMMAND)
+    assert node.run == P.runaway_steps

@@ -81,3 +81,24 @@ def test_plan_step_selects_the_law():
     assert plan_step(inp, lipm) == capture_step(inp, lipm)
     with pytest.raises(ValueError):
         plan_step(inp, msgspec.structs.replace(P, law="nope"))
+
+
+def test_the_unstable_deviation_is_where_the_kinematic_gain_repeats_a_deviation():
+    """gain(e*) = e*: the step deviation the law plans equals the one it measured, at e* and nowhere else."""
+    e = P.unstable_deviation
+    assert e == pytest.approx(0.08)
+    gain = lambda d: P.sagittal_gain * d + (P.push_gain - P.sagittal_gain) * max(d - P.push_threshold, 0.0)  # noqa
+    assert gain(e) == pytest.approx(e) and gain(0.9 * e) < 0.9 * e and gain(1.1 * e) > 1.1 * e
+
+
+
+@pytest.mark.parametrize("v_x", [0.35, -0.35])
+def test_after_runaway_steps_the_footstep_has_the_sagittal_gain_only(v_x):
+    inp = CaptureStepInput(x=P.com_offset_x, v_x=v_x, y=-0.05, v_y=0.0, support="left", elapsed=0.1)
+    normal = plan_step(inp, P)
+    assert abs(normal.deviation) > P.unstable_deviation  # a state the guard is for
+    assert plan_step(replace(inp, runaway=P.runaway_steps - 1), P) == normal
+    held = plan_step(replace(inp, runaway=P.runaway_steps), P)
+    assert held == plan_step(inp, msgspec.structs.replace(P, push_gain=P.sagittal_gain))
+    assert abs(held.footstep_x) < abs(normal.footstep_x)
+
