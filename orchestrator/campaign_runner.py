@@ -24,6 +24,8 @@ from __future__ import annotations
 import dataclasses
 import logging
 import multiprocessing as mp
+import multiprocessing.connection
+import os
 import queue
 import sys
 import threading
@@ -585,6 +587,7 @@ def _in_process_worker(c: Campaign, todo, faults, db_dir: str, index: int) -> No
     database fault goes to ``faults`` as its one-line message (exit 2)."""
     from orchestrator.inproc import InProcessBackend
 
+    _exit_with_parent()
     try:
         store = ResultStore(Path(db_dir))
         backend = InProcessBackend(c, robot=robot_name(c, index))
@@ -596,6 +599,20 @@ def _in_process_worker(c: Campaign, todo, faults, db_dir: str, index: int) -> No
     except ResultStoreError as exc:
         faults.put(f"worker {index}: {exc}")
         sys.exit(2)
+
+
+def _exit_with_parent() -> None:
+    """In a spawned worker: exit as soon as the orchestrator process has ended, however it ended (SIGTERM and
+    SIGKILL run no clean-up that would stop the workers); what the worker stored stays stored."""
+    parent = mp.parent_process()
+    if parent is None:
+        return
+
+    def watch() -> None:
+        mp.connection.wait([parent.sentinel])
+        os._exit(75)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def _run_in_processes(c: Campaign, work: list[Block], store: ResultStore, workers: int, progress: Progress) -> None:

@@ -201,6 +201,31 @@ def test_a_resumed_campaign_replaces_the_killed_orchestrators_router(tmp_path, p
 
 
 @pytest.mark.integration
+def test_the_in_process_workers_exit_with_a_killed_orchestrator(tmp_path, private_config, tiny_campaign):
+    out, env = tmp_path / "out", campaign_env(private_config, tmp_path)
+    proc = start_campaign(tiny_campaign(push={"count": 40}), out, env, "--in-process", "--workers", "2")
+    workers: list[int] = []
+    try:
+        wait_rows(out, 1, proc, timeout=180)
+        workers = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True,
+                                                  text=True).stdout.split()]
+        assert workers, "no worker process found"
+        os.kill(proc.pid, signal.SIGKILL)  # the orchestrator alone: SIGKILL runs no clean-up
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while any(proc_state(w) not in (None, "Z") for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert all(proc_state(w) in (None, "Z") for w in workers), "a worker outlived its orchestrator"
+        assert len(rows(out)) < 40
+    finally:
+        for w in workers:
+            try:
+                os.kill(w, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+@pytest.mark.integration
 def test_sigkill_a_service_marks_the_push_invalid_and_the_campaign_completes(tmp_path, private_config, tiny_campaign):
     out, env = tmp_path / "out", campaign_env(private_config, tmp_path)
     proc = start_campaign(tiny_campaign(push={"count": 5}), out, env)

@@ -34,8 +34,8 @@ def test_an_operator_walks_pushes_and_resets_a_running_robot(tmp_path, private_c
     env = {**os.environ, "BIPED_ZENOH_CONNECT": config.endpoints[0], "BIPED_ROBOT": "op"}
     truth: list[GroundTruth] = []
     falls: list[FallEvent] = []
-    # the stack walks under analytic from its start, as compose's does (BIPED_MODE); a robot that walked open loop
-    # first can run away backwards when told to walk forward under analytic (README, known gaps)
+    # the stack walks under analytic from its start, as compose's does (BIPED_MODE); the switch from open loop
+    # is tests/test_mode_switch.py's
     with LocalStack(config, mode_services("analytic"), tmp_path, {"BIPED_MODE": "analytic"}) as stack:
         session = zenoh.open(config.zenoh_config("client"))
         sub = session.declare_subscriber(keys.truth("op"), lambda s: truth.append(decode(s.payload.to_bytes(),
