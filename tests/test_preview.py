@@ -58,15 +58,16 @@ def test_a_preview_beyond_a_joint_limit_is_refused_like_the_targets():
 
 
 def test_walking_in_place_through_controller_stalls_falls_without_the_preview_and_not_with_it():
-    """200 ms without fresh targets every ~2 s (bench/stall.py): holding the targets fells the robot, the preview
-    carries it through."""
+    """300 ms without fresh targets every ~2 s (bench/stall.py): holding the targets fells the robot, the preview
+    carries it through. (Before the analytic runaway guard 200 ms did; with it the held robot survives 200 and
+    250 ms stalls in this episode.)"""
     from bench.stall import check
     from orchestrator.params import StackParams
 
-    r = check("analytic", [20], seeds=1, duration=20.0, every=2.0, params=StackParams())
-    assert r["hold"]["20 ticks"]["falls"] == 1, r["hold"]
-    assert r["preview"]["20 ticks"]["falls"] == 0, r["preview"]
-    assert r["preview"]["20 ticks"]["stalled_ticks"] >= 6 * 20  # the stalls happened
+    r = check("analytic", [30], seeds=1, duration=20.0, every=2.0, params=StackParams())
+    assert r["hold"]["30 ticks"]["falls"] == 1, r["hold"]
+    assert r["preview"]["30 ticks"]["falls"] == 0, r["preview"]
+    assert r["preview"]["30 ticks"]["stalled_ticks"] >= 6 * 30  # the stalls happened
 
 
 def test_the_robot_protocol_and_other_receivers_see_plain_joint_targets():
