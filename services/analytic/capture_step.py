@@ -27,6 +27,8 @@ step_x         m       commanded sagittal step size S~_x (+ forward)
 step_y         m       commanded additional lateral step beyond hip width
                        S~_y (+ left, 0 = in place)
 step_yaw       rad     commanded yaw step (+ counter-clockwise)
+runaway        --      steps in a row that ended beyond ``unstable_deviation``
+                       on one side (kinematic law's guard; AnalyticNode counts)
 =============  ======  =====================================================
 
 Outputs (``StepPlan``)
@@ -42,6 +44,7 @@ footstep_yaw      rad   swing-foot yaw rel. to the support foot
 zmp_x, zmp_y      m     ZMP offset inside the support foot for the rest of the
                         step (ankle strategy)
 *_saturated       --    True where a limit clipped the value
+deviation         m     kinematic law: the momentum step deviation e (0: lipm)
 ================  ====  ====================================================
 
 Parameters (``CaptureStepParams``; defaults: kid-size robot, CoM height
