@@ -434,9 +434,11 @@ def kinematic_step(inp: CaptureStepInput, params: CaptureStepParams = CaptureSte
     def gain(e: float) -> float:
         return k * e + (k2 - k) * float(np.sign(e)) * max(abs(e) - e0, 0.0)
 
+    def kinematic_c(T: float) -> float:
+        return 0.5 + 1.0 / (w * max(t + T, p.min_step_time))
+
     def deviation(T: float) -> float:
-        c = 0.5 + 1.0 / (w * max(t + T, p.min_step_time))
-        return (x + v * (T + 1.0 / w)) / c - sx
+        return (x + v * (T + 1.0 / w)) / kinematic_c(T) - sx
 
     def footstep(T: float) -> float:
         return sx + gain(deviation(T))
@@ -445,7 +447,7 @@ def kinematic_step(inp: CaptureStepInput, params: CaptureStepParams = CaptureSte
     timing_sat = lateral.timing_saturated
     if abs(step) > p.max_step_x and v * (step - sx) > 0.0 and k2 > 0.0:
         limit = float(np.sign(step)) * p.max_step_x
-        c = 0.5 + 1.0 / (w * max(t + T, p.min_step_time))
+        c = kinematic_c(T)
         need = (limit - sx) - float(np.sign(limit - sx)) * (k - k2) * e0  # gain(e) = limit - sx
         e_limit = need / k2 if abs(need) > k * e0 else need / max(k, 1e-9)
         T_early = max((c * (e_limit + sx) - x) / v - 1.0 / w, 0.0)
