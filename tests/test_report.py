@@ -3,6 +3,7 @@ from a synthetic results database with a known logistic fall law."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -278,3 +279,37 @@ def test_a_single_impulse_figure_has_a_readable_axis(tmp_path):
     assert ax.xaxis.get_major_formatter().get_offset() == ""
     xs = sorted(float(line.get_xdata()[0]) for line in ax.get_lines() if line.get_marker() == "o")
     assert len(xs) == 2 and 0.005 < xs[1] - xs[0] < 0.1
+
+
+def test_j50_by_where_in_the_step_the_push_came(tmp_path):
+    """Pushes in the first half of the step fall from 1 N·s, in the second from 3 N·s (the CPG phase spans two
+    steps, pi each): the report's quarters find each law, and pushes with no phase are left out."""
+    store = ResultStore(tmp_path)
+    rng = np.random.default_rng(7)
+    j = rng.uniform(0.0, 4.0, 800)
+    phase = rng.uniform(0.0, 2 * np.pi, 800)
+    j50 = np.where(np.mod(phase, np.pi) < 0.5 * np.pi, 1.0, 3.0)
+    fell = rng.random(800) < 1 / (1 + np.exp(-SLOPE * (j - j50)))
+    for i, (ji, fi, ph) in enumerate(zip(j, fell, phase)):
+        store.write_push(dataclasses.replace(_push("analytic", i, ji, bool(fi)), phase=float(ph)))
+    store.write_push(dataclasses.replace(_push("analytic", 800, 0.1, True), phase=None))  # counted above only
+    store.close()
+    summary = write_report(tmp_path)
+    bins = summary["analytic"]["by_step_phase"]
+    assert [(b["from"], b["to"]) for b in bins] == [(0.0, 0.25), (0.25, 0.5), (0.5, 0.75), (0.75, 1.0)]
+    assert sum(b["pushes"] for b in bins) == 800 and summary["analytic"]["pushes"] == 801
+    for b, truth in zip(bins, (1.0, 1.0, 3.0, 3.0)):
+        assert b["j50_ci"][0] < truth < b["j50_ci"][1] and abs(b["j50"] - truth) < 0.3
+    text = Path(summary["report"]).read_text()
+    assert "## By where in the step the push came" in text and "| 0%–25% | 25%–50% |" in text
+    assert bins[0]["j50_label"] in text
+
+
+def test_no_phase_no_phase_section(tmp_path):
+    store = ResultStore(tmp_path)
+    for i, ji in enumerate(np.linspace(0.0, 2.0, 20)):
+        store.write_push(dataclasses.replace(_push("analytic", i, ji, bool(ji > 1.0)), phase=None))
+    store.close()
+    summary = write_report(tmp_path)
+    assert "by_step_phase" not in summary["analytic"]
+    assert "By where in the step" not in Path(summary["report"]).read_text()

@@ -16,13 +16,13 @@ from orchestrator.report.data import ModePushes, read_campaign
 from orchestrator.report.figures import FIG4_NAME, FIG5_NAME, FIG6_NAME
 from orchestrator.report.markdown import REPORT_NAME, document
 from orchestrator.report.stats import (FallCurve, LogisticFit, PairedFalls, StepProfile, choose_bins, fall_curve,
-                                       falls_by_repeat, fit_logistic, largest_survived_bin, learning_curve,
+                                       falls_by_repeat, fit_logistic, fits_by_step_phase, largest_survived_bin, learning_curve,
                                        mean_error_first_steps, paired_falls, step_profile, steps_to_settle,
                                        wilson_interval)
 from orchestrator.results import DB_NAME
 
 __all__ = ["FallCurve", "LogisticFit", "PairedFalls", "StepProfile", "choose_bins", "fall_curve",
-           "fit_logistic", "largest_survived_bin", "learning_curve", "mean_error_first_steps", "paired_falls",
+           "fit_logistic", "fits_by_step_phase", "largest_survived_bin", "learning_curve", "mean_error_first_steps", "paired_falls",
            "step_profile", "steps_to_settle", "wilson_interval", "write_report"]
 
 MODE_ORDER = ("open_loop", "analytic", "learned", "learned_only")  # report order; other modes follow by name
@@ -50,7 +50,8 @@ def write_report(out_dir: Path) -> dict:
     """Read ``out_dir/results.sqlite``; write Fig. 4, Fig. 5 (if steps were recorded), Fig. 6 (if a mode ran
     several repeats) and ``report.md`` into ``out_dir``. Returns per mode pushes, invalid, falls, fall_rate,
     j50 / j50_ci (N·s, None if not estimable), j50_label, a, b, survived_90 (bin edges, N·s),
-    recovery_steps_mean, step_size_mean (m), walking_falls, paired_vs_<previous mode>, error_first3_mean (m),
+    recovery_steps_mean, step_size_mean (m), walking_falls, paired_vs_<previous mode>, by_step_phase (J50 over the
+    pushes of each quarter of the step, if the pushes have phases), error_first3_mean (m),
     steps_to_1cm, per_step (n, mean and mean |step-size error| in m, trunk pitch at step end in deg, per step
     after the push), learning_curve where they apply, and the paths "figure", "report", "fig5" and "fig6"
     (None if not drawn)."""
@@ -66,6 +67,12 @@ def write_report(out_dir: Path) -> dict:
               for a, b in pairwise(fitted)}
     for (a, b), pf in paired.items():
         summary[b][f"paired_vs_{a}"] = dataclasses.asdict(pf)
+    by_phase = {m: bins for m in fitted if (bins := fits_by_step_phase(pushes[m].phase, pushes[m].impulse,
+                                                                          pushes[m].fell))}
+    for m, bins in by_phase.items():
+        summary[m]["by_step_phase"] = [{"from": b.lo, "to": b.hi, "pushes": b.fit.n, "falls": b.fit.falls,
+                                        "j50": b.fit.j50, "j50_ci": list(b.fit.j50_ci) if b.fit.j50_ci else None,
+                                        "j50_label": b.fit.label()} for b in bins]
     profiles = {m: step_profile(pushes[m].steps) for m in modes if pushes[m].steps}
     for m, pr in profiles.items():
         summary[m]["error_first3_mean"] = mean_error_first_steps(pushes[m].steps)
@@ -89,7 +96,7 @@ def write_report(out_dir: Path) -> dict:
     if fig6:
         figures.learning_from_scratch(fig6, campaign.name, learning, colours)
     report = out_dir / REPORT_NAME
-    report.write_text(document(campaign, DB_NAME, summary, paired, profiles, learning), encoding="utf-8")
+    report.write_text(document(campaign, DB_NAME, summary, paired, by_phase, profiles, learning), encoding="utf-8")
     summary.update(figure=str(fig4), report=str(report), fig5=str(fig5) if fig5 else None,
                    fig6=str(fig6) if fig6 else None)
     return summary

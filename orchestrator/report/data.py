@@ -55,6 +55,7 @@ class ModePushes:
     walking_falls: int  # trials that ended in a fall before their push (the push was retried)
     follows_survived: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # bool per push: it came in
     # the trial of the repeat's previous push, which the robot survived (so it was still walking from that one)
+    phase: np.ndarray = field(default_factory=lambda: np.zeros(0))  # CPG gait phase at the push (rad), NaN if unknown
 
     def fell_by_key(self) -> dict[tuple[int, int], bool]:
         """(repeat, push_index) -> fell."""
@@ -84,7 +85,7 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
             f"SELECT {column}, COUNT(*) FROM trials WHERE {column} IS NOT NULL GROUP BY {column}"))
             for column in ("code_version", "environment"))
         invalid = dict(db.execute("SELECT mode, COUNT(*) FROM pushes WHERE valid != 1 OR valid IS NULL GROUP BY mode"))
-        valid = db.execute("SELECT mode, repeat, push_index, impulse, fell, recovery_steps, step_sizes, trial_id "
+        valid = db.execute("SELECT mode, repeat, push_index, impulse, fell, recovery_steps, step_sizes, phase, trial_id "
                            "FROM pushes WHERE valid = 1 ORDER BY id").fetchall()
         step_rows = db.execute(
             "SELECT p.mode, s.push_id, s.size_x, s.commanded_x, s.theta_pitch_e FROM steps s "
@@ -113,7 +114,8 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
         step_sizes=[json.loads(r[5]) if r[5] else [] for r in rows],
         steps=[np.array(v, dtype=float) for v in steps.get(m, {}).values()],
         invalid=int(invalid.get(m, 0)), walking_falls=int(walking.get(m) or 0),
-        follows_survived=_follows_survived(rows)) for m, rows in pushes.items()}
+        follows_survived=_follows_survived(rows),
+        phase=np.array([np.nan if r[6] is None else r[6] for r in rows], dtype=float)) for m, rows in pushes.items()}
 
 
 def _follows_survived(rows: list[tuple]) -> np.ndarray:

@@ -6,7 +6,7 @@ import numpy as np
 
 from orchestrator.report.data import Campaign
 from orchestrator.report.figures import FIG4_NAME, FIG5_NAME, FIG6_NAME
-from orchestrator.report.stats import PairedFalls, StepProfile
+from orchestrator.report.stats import PairedFalls, PhaseBin, StepProfile
 
 REPORT_NAME = "report.md"
 
@@ -59,6 +59,17 @@ def _paired(paired: dict[tuple[str, str], PairedFalls]) -> list[str]:
               for (a, b), pf in paired.items()], ""]
 
 
+def _by_step_phase(by_phase: dict[str, list[PhaseBin]]) -> list[str]:
+    bins = next(iter(by_phase.values()))
+    head = " | ".join(f"{b.lo:.0%}–{b.hi:.0%}" for b in bins)
+    return ["## By where in the step the push came", "",
+            "J50 [95 % CI] and falls / pushes over the pushes of each part of the step (step fraction since the "
+            "CPG's support exchange at the push; the same logistic fit as above).", "",
+            f"| mode | {head} |", "|---|" + "---|" * len(bins),
+            *[f"| {m} | " + " | ".join(f"{b.fit.label()} ({b.fit.falls} / {b.fit.n})" for b in row) + " |"
+              for m, row in by_phase.items()], ""]
+
+
 def _after_push(profiles: dict[str, StepProfile], summary: dict[str, dict]) -> list[str]:
     lines = ["## After the push (Fig. 5)", "",
              "Steps synchronised at the push (step 1 = first step ending after it), over the valid pushes "
@@ -105,15 +116,18 @@ def _exploration(campaign: Campaign) -> list[str]:
 
 
 def document(campaign: Campaign, db_name: str, summary: dict[str, dict], paired: dict[tuple[str, str], PairedFalls],
-             profiles: dict[str, StepProfile], learning: dict[str, dict]) -> str:
+             by_phase: dict[str, list[PhaseBin]], profiles: dict[str, StepProfile], learning: dict[str, dict]) -> str:
     """report.md. ``summary``: per mode in report order, as returned by ``write_report``; ``paired``,
-    ``profiles`` and ``learning`` (learning curves): the sections after Fig. 4, each left out if empty."""
+    ``by_phase`` (fits per part of the step), ``profiles`` and ``learning`` (learning curves): the sections after
+    Fig. 4, each left out if empty."""
     lines = _header(campaign, db_name, summary)
     if campaign.exploration:
         lines += _exploration(campaign)
     lines += _fall_probability(summary)
     if paired:
         lines += _paired(paired)
+    if by_phase:
+        lines += _by_step_phase(by_phase)
     if profiles:
         lines += _after_push(profiles, summary)
     if learning:

@@ -16,6 +16,7 @@ EQUAL_WIDTH_BINS = 10
 SURVIVAL_LEVEL = 0.9  # "survived in >= 90 %" column of the summary table
 SETTLED_ERROR = 0.01  # m: a step-size error below 1 cm counts as back on reference
 SETTLED_MIN_SHARE = 0.5  # the steps "settled" looks at: those at least half of the pushes reach
+STEP_PHASE_BINS = 4  # J50 by where in the step the push came: quarters of the step
 
 
 def wilson_interval(falls: int, n: int) -> tuple[float, float]:
@@ -174,6 +175,35 @@ def fit_logistic(impulses, fell) -> LogisticFit:
     note = "extrapolated" if not j_min <= j50 <= j_max else ""
     return LogisticFit(float(a), float(b), cov, float(j50), (float(j50 - Z95 * se), float(j50 + Z95 * se)),
                        n, falls, j_min, j_max, note)
+
+
+@dataclass(frozen=True)
+class PhaseBin:
+    """The pushes that came in one part of the step: ``lo`` <= u < ``hi``, u the step fraction since the CPG's
+    support exchange (0..1), and the logistic fit over them."""
+
+    lo: float
+    hi: float
+    fit: LogisticFit
+
+
+def step_fraction(phase) -> np.ndarray:
+    """CPG gait phase (rad; one step per pi, the support exchange at multiples of pi) -> fraction of the step
+    since the exchange, in [0, 1); NaN stays NaN."""
+    return np.mod(np.asarray(phase, dtype=float), np.pi) / np.pi
+
+
+def fits_by_step_phase(phase, impulses, fell, bins: int = STEP_PHASE_BINS) -> list[PhaseBin]:
+    """``fit_logistic`` over the pushes of each of ``bins`` equal parts of the step (pushes with an unknown
+    phase left out); [] if no push has a phase."""
+    u = step_fraction(phase)
+    known = np.isfinite(u)
+    if not known.any():
+        return []
+    j, y, u = np.asarray(impulses, dtype=float)[known], np.asarray(fell, dtype=bool)[known], u[known]
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    return [PhaseBin(float(lo), float(hi), fit_logistic(j[(u >= lo) & (u < hi)], y[(u >= lo) & (u < hi)]))
+            for lo, hi in zip(edges[:-1], edges[1:])]
 
 
 @dataclass(frozen=True)
