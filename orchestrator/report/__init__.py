@@ -1,7 +1,8 @@
 """Campaign report: fall probability vs push impulse (paper Fig. 4), step-size error and trunk pitch after
 the push (Fig. 5), falls while learning from scratch (Fig. 6) and ``report.md``, from one campaign folder's
 ``results.sqlite`` (valid pushes only). Modes of one campaign get the same pushes, so each mode is also
-compared push by push with the one before it (exact McNemar test)."""
+compared push by push with the one before it (exact McNemar test), and J50 is also fitted per quarter of the
+step the pushes came in (the CPG phase at the push)."""
 
 from __future__ import annotations
 
