@@ -305,11 +305,13 @@ def test_j50_by_where_in_the_step_the_push_came(tmp_path):
     assert bins[0]["j50_label"] in text
 
 
-def test_no_phase_no_phase_section(tmp_path):
+@pytest.mark.parametrize("case", ["no phase", "one impulse"])
+def test_no_phase_section_without_phases_or_without_a_curve(tmp_path, case):
     store = ResultStore(tmp_path)
     for i, ji in enumerate(np.linspace(0.0, 2.0, 20)):
-        store.write_push(dataclasses.replace(_push("analytic", i, ji, bool(ji > 1.0)), phase=None))
+        push = _push("analytic", i, 2.0 if case == "one impulse" else ji, bool(ji > 1.0))
+        store.write_push(dataclasses.replace(push, phase=None if case == "no phase" else 0.3 * i))
     store.close()
     summary = write_report(tmp_path)
-    assert "by_step_phase" not in summary["analytic"]
+    assert summary["analytic"]["falls"] == 10 and "by_step_phase" not in summary["analytic"]
     assert "By where in the step" not in Path(summary["report"]).read_text()

@@ -52,7 +52,7 @@ def write_report(out_dir: Path) -> dict:
     several repeats) and ``report.md`` into ``out_dir``. Returns per mode pushes, invalid, falls, fall_rate,
     j50 / j50_ci (N·s, None if not estimable), j50_label, a, b, survived_90 (bin edges, N·s),
     recovery_steps_mean, step_size_mean (m), walking_falls, paired_vs_<previous mode>, by_step_phase (J50 over the
-    pushes of each quarter of the step, if the pushes have phases), error_first3_mean (m),
+    pushes of each quarter of the step, if the pushes have phases and more than one impulse), error_first3_mean (m),
     steps_to_1cm, per_step (n, mean and mean |step-size error| in m, trunk pitch at step end in deg, per step
     after the push), learning_curve where they apply, and the paths "figure", "report", "fig5" and "fig6"
     (None if not drawn)."""
@@ -68,8 +68,8 @@ def write_report(out_dir: Path) -> dict:
               for a, b in pairwise(fitted)}
     for (a, b), pf in paired.items():
         summary[b][f"paired_vs_{a}"] = dataclasses.asdict(pf)
-    by_phase = {m: bins for m in fitted if (bins := fits_by_step_phase(pushes[m].phase, pushes[m].impulse,
-                                                                          pushes[m].fell))}
+    by_phase = {m: bins for m in fitted if fits[m].note != "single impulse"  # no curve to split (Fig. 5, 6)
+                and (bins := fits_by_step_phase(pushes[m].phase, pushes[m].impulse, pushes[m].fell))}
     for m, bins in by_phase.items():
         summary[m]["by_step_phase"] = [{"from": b.lo, "to": b.hi, "pushes": b.fit.n, "falls": b.fit.falls,
                                         "j50": b.fit.j50, "j50_ci": list(b.fit.j50_ci) if b.fit.j50_ci else None,
