@@ -17,14 +17,14 @@ from orchestrator.report.data import ModePushes, read_campaign
 from orchestrator.report.figures import FIG4_NAME, FIG5_NAME, FIG6_NAME
 from orchestrator.report.markdown import REPORT_NAME, document
 from orchestrator.report.stats import (FallCurve, LogisticFit, PairedFalls, StepProfile, choose_bins, fall_curve,
-                                       falls_by_repeat, fit_logistic, fits_by_step_phase, largest_survived_bin, learning_curve,
-                                       mean_error_first_steps, paired_falls, step_profile, steps_to_settle,
-                                       wilson_interval)
+                                       falls_by_repeat, fit_logistic, fits_by_step_phase, largest_survived_bin,
+                                       learning_curve, mean_error_first_steps, paired_falls, step_profile,
+                                       steps_to_settle, wilson_interval)
 from orchestrator.results import DB_NAME
 
 __all__ = ["FallCurve", "LogisticFit", "PairedFalls", "StepProfile", "choose_bins", "fall_curve",
-           "fit_logistic", "fits_by_step_phase", "largest_survived_bin", "learning_curve", "mean_error_first_steps", "paired_falls",
-           "step_profile", "steps_to_settle", "wilson_interval", "write_report"]
+           "fit_logistic", "fits_by_step_phase", "largest_survived_bin", "learning_curve", "mean_error_first_steps",
+           "paired_falls", "step_profile", "steps_to_settle", "wilson_interval", "write_report"]
 
 MODE_ORDER = ("open_loop", "analytic", "learned", "learned_only")  # report order; other modes follow by name
 

@@ -85,8 +85,8 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
             f"SELECT {column}, COUNT(*) FROM trials WHERE {column} IS NOT NULL GROUP BY {column}"))
             for column in ("code_version", "environment"))
         invalid = dict(db.execute("SELECT mode, COUNT(*) FROM pushes WHERE valid != 1 OR valid IS NULL GROUP BY mode"))
-        valid = db.execute("SELECT mode, repeat, push_index, impulse, fell, recovery_steps, step_sizes, phase, trial_id "
-                           "FROM pushes WHERE valid = 1 ORDER BY id").fetchall()
+        valid = db.execute("SELECT mode, repeat, push_index, impulse, fell, recovery_steps, step_sizes, phase, "
+                           "trial_id FROM pushes WHERE valid = 1 ORDER BY id").fetchall()
         step_rows = db.execute(
             "SELECT p.mode, s.push_id, s.size_x, s.commanded_x, s.theta_pitch_e FROM steps s "
             "JOIN pushes p ON p.id = s.push_id WHERE p.valid = 1 AND p.fell = 0 "
