@@ -29,6 +29,11 @@ __all__ = ["FallCurve", "LogisticFit", "PairedFalls", "StepProfile", "choose_bin
 MODE_ORDER = ("open_loop", "analytic", "learned", "learned_only")  # report order; other modes follow by name
 
 
+def _j50_fields(fit: LogisticFit) -> dict:
+    """The summary's J50 keys of one fit: j50 and j50_ci (N·s, None where not estimable) and j50_label."""
+    return {"j50": fit.j50, "j50_ci": list(fit.j50_ci) if fit.j50_ci else [None, None], "j50_label": fit.label()}
+
+
 def _mode_summary(p: ModePushes, curve: FallCurve, fit: LogisticFit) -> dict:
     survived = np.flatnonzero(~p.fell)
     sizes = [np.hypot(*s) for i in survived for s in p.step_sizes[i]]
@@ -36,7 +41,7 @@ def _mode_summary(p: ModePushes, curve: FallCurve, fit: LogisticFit) -> dict:
     return {"pushes": int(p.fell.size), "invalid": p.invalid, "falls": int(p.fell.sum()),
             "walking_falls": p.walking_falls,
             "fall_rate": float(p.fell.mean()) if p.fell.size else None,
-            "j50": fit.j50, "j50_ci": list(fit.j50_ci) if fit.j50_ci else [None, None], "j50_label": fit.label(),
+            **_j50_fields(fit),
             "a": fit.a if np.isfinite(fit.a) else None, "b": fit.b if np.isfinite(fit.b) else None,
             "survived_90": largest_survived_bin(curve),
             "recovery_steps_mean": float(np.mean(rec)) if rec else None,
@@ -72,8 +77,7 @@ def write_report(out_dir: Path) -> dict:
                 and (bins := fits_by_step_phase(pushes[m].phase, pushes[m].impulse, pushes[m].fell))}
     for m, bins in by_phase.items():
         summary[m]["by_step_phase"] = [{"from": b.lo, "to": b.hi, "pushes": b.fit.n, "falls": b.fit.falls,
-                                        "j50": b.fit.j50, "j50_ci": list(b.fit.j50_ci) if b.fit.j50_ci else None,
-                                        "j50_label": b.fit.label()} for b in bins]
+                                        **_j50_fields(b.fit)} for b in bins]
     profiles = {m: step_profile(pushes[m].steps) for m in modes if pushes[m].steps}
     for m, pr in profiles.items():
         summary[m]["error_first3_mean"] = mean_error_first_steps(pushes[m].steps)

@@ -201,9 +201,8 @@ def fits_by_step_phase(phase, impulses, fell, bins: int = STEP_PHASE_BINS) -> li
     if not known.any():
         return []
     j, y, u = np.asarray(impulses, dtype=float)[known], np.asarray(fell, dtype=bool)[known], u[known]
-    edges = np.linspace(0.0, 1.0, bins + 1)
-    return [PhaseBin(float(lo), float(hi), fit_logistic(j[(u >= lo) & (u < hi)], y[(u >= lo) & (u < hi)]))
-            for lo, hi in zip(edges[:-1], edges[1:])]
+    which = np.minimum((u * bins).astype(int), bins - 1)  # the part of the step each push came in
+    return [PhaseBin(k / bins, (k + 1) / bins, fit_logistic(j[which == k], y[which == k])) for k in range(bins)]
 
 
 @dataclass(frozen=True)
