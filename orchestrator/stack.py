@@ -184,7 +184,7 @@ def _wait_gone(pid: int, timeout: float) -> bool:
     while True:
         try:
             os.kill(pid, 0)
-            if _is_zombie(pid):
+            if process_exited(pid):
                 return True
         except ProcessLookupError:
             return True
@@ -193,14 +193,23 @@ def _wait_gone(pid: int, timeout: float) -> bool:
         time.sleep(0.02)
 
 
-def _is_zombie(pid: int) -> bool:
-    return proc_state(pid) == "Z"
-
-
-def proc_state(pid: int) -> str | None:
-    """The state letter of /proc/<pid>/stat (R, S, T = stopped, Z = zombie ...); None if gone."""
+def process_exited(pid: int) -> bool:
+    """Whether every thread of process ``pid`` has exited (it may be a zombie not reaped yet), so that its files
+    and ports are released. Not the leader's state alone: a leader whose thread ended shows Z while the
+    process's other threads still run and hold its sockets (a router's listening port)."""
     try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[-1].split()[0]
+        threads = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return True
+    return all(proc_state(pid, tid) in (None, "Z", "X") for tid in threads)
+
+
+def proc_state(pid: int, tid: str | int | None = None) -> str | None:
+    """The state letter of /proc/<pid>/stat, or of its thread ``tid`` (R, S, T = stopped, Z = zombie ...);
+    None if gone."""
+    stat = f"/proc/{pid}/stat" if tid is None else f"/proc/{pid}/task/{tid}/stat"
+    try:
+        return Path(stat).read_text().rsplit(")", 1)[-1].split()[0]
     except (OSError, IndexError):
         return None
 

@@ -21,7 +21,7 @@ import zenoh
 
 from interfaces import GroundTruth, decode, keys, mode_services
 from orchestrator.link import Liveliness
-from orchestrator.stack import LocalStack, endpoint_reachable, proc_state
+from orchestrator.stack import LocalStack, endpoint_reachable, proc_state, process_exited, stop_pid_file
 from services.runtime.config import RuntimeConfig
 
 pytestmark = pytest.mark.integration
@@ -50,7 +50,7 @@ def cmdline(pid: int) -> str:
 
 
 def running(pid: int) -> bool:
-    return proc_state(pid) not in (None, "Z")
+    return not process_exited(pid)
 
 
 def on_endpoint(endpoint: str) -> list[int]:
@@ -307,6 +307,37 @@ def test_biped_up_stack_outlives_the_command(tmp_path, endpoint):
     down = subprocess.run([sys.executable, "-m", "orchestrator.cli", "down"], env=env, capture_output=True,
                           text=True, timeout=30)
     assert down.returncode == 0 and wait_for(lambda: not any(running(p) for p in pids), 5.0) is not None
+
+
+LEADER_GONE_PORT_HELD = """
+import ctypes, socket, threading, time
+s = socket.socket()
+s.bind(("127.0.0.1", 0))
+s.listen()
+print(s.getsockname()[1], flush=True)
+threading.Thread(target=time.sleep, args=(60,)).start()
+ctypes.CDLL(None).pthread_exit(None)  # the main (leader) thread ends; the process and its port live on
+"""
+
+
+def test_a_process_is_stopped_only_when_its_last_thread_has_released_its_port(tmp_path):
+    """A killed orchestrator's router can show its leader thread as a zombie while its other threads still
+    listen; stopping it waits for those, or the next router finds the port taken by a dying one."""
+    proc = subprocess.Popen([sys.executable, "-c", LEADER_GONE_PORT_HELD], stdout=subprocess.PIPE, text=True)
+    try:
+        endpoint = f"tcp/127.0.0.1:{int(proc.stdout.readline())}"
+        deadline = time.monotonic() + 10
+        while proc_state(proc.pid) != "Z" and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert proc_state(proc.pid) == "Z" and endpoint_reachable(endpoint)
+        assert not process_exited(proc.pid)
+        pid_file = tmp_path / "held.pid"
+        pid_file.write_text(str(proc.pid))
+        assert stop_pid_file(pid_file)
+        assert process_exited(proc.pid) and not endpoint_reachable(endpoint)
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
 
 
 # ------------------------------------------------------------------ 4, 5: faults under a campaign
