@@ -23,7 +23,7 @@ class RobotLink:
     def __init__(self, session: zenoh.Session, robot: str) -> None:
         self.robot = robot
         self.session = session
-        self.events: queue.SimpleQueue[Event] = queue.SimpleQueue()
+        self.events: queue.Queue[Event] = queue.Queue()  # not SimpleQueue: its get(timeout) can outlast the timeout
         self.decode_errors = 0
         self._phases = RecentPhases()  # before the subscribers: their callbacks may fire at once
         self._pubs = {name: session.declare_publisher(key(robot)) for name, key in

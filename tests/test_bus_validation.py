@@ -37,7 +37,7 @@ class Probe:
         self.truth: GroundTruth | None = None
         self.frame: SensorFrame | None = None
         self.targets: list[JointTargets] = []
-        self.acks: queue.SimpleQueue[PushApplied] = queue.SimpleQueue()
+        self.acks: queue.Queue[PushApplied] = queue.Queue()
         self.own_rejected = 0  # the probe hears its own nonsense too: counted, not kept
         self._subs = [self._listen(keys.truth, GroundTruth, lambda m: setattr(self, "truth", m)),
                       self._listen(keys.sensors, SensorFrame, lambda m: setattr(self, "frame", m)),
@@ -123,7 +123,7 @@ def test_an_invalid_output_is_not_published(bus):
 
     config = bus[0]
     key = keys.offsets(config.robot)
-    got: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+    got: queue.Queue[bytes] = queue.Queue()
     svc = Service("learning", config=config)
     listener = zenoh.open(config.zenoh_config("client"))
     sub = listener.declare_subscriber(key, lambda s: got.put(s.payload.to_bytes()))

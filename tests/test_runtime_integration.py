@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import queue
 import random
+import re
 import signal
 import threading
 import time
@@ -14,6 +16,7 @@ import pytest
 import zenoh
 
 from interfaces import DecodeError, InvalidMessage, SensorFrame, StateEstimate, WalkCommand, decode, encode, keys
+from orchestrator.link import RobotLink
 from orchestrator.stack import BusClient
 from services.runtime import Service
 
@@ -150,6 +153,17 @@ def malformed_payloads(rng: random.Random, n: int) -> list[bytes]:
     return [kinds[i % len(kinds)]() for i in range(n)]
 
 
+def health_when(admin: BusClient, robot: str, service: str, condition, timeout: float = 10.0):
+    """The first health of ``service`` that meets ``condition``, else the last one answered (None if none)
+    after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        health = admin.health(robot, service)
+        if health is not None and condition(health) or time.monotonic() > deadline:
+            return health
+        time.sleep(0.02)
+
+
 def test_service_drops_and_counts_malformed_payloads(bus):
     """A real service on the router: garbage interleaved with valid frames on its subscribed key.
 
@@ -183,14 +197,9 @@ def test_service_drops_and_counts_malformed_payloads(bus):
         with cond:
             assert cond.wait_for(lambda: len(received) >= n, timeout), f"{len(received)} of {n} frames handled"
 
-    def health_after(calls: int, timeout: float = 10.0):
+    def health_after(calls: int):
         """Health once the dispatcher has finished ``calls`` handler calls (counted just after each returns)."""
-        deadline = time.monotonic() + timeout
-        while True:
-            health = admin.health(config.robot, "estimation")
-            if health is not None and health.handler_calls >= calls or time.monotonic() > deadline:
-                return health
-            time.sleep(0.02)
+        return health_when(admin, config.robot, "estimation", lambda h: h.handler_calls >= calls)
 
     svc = Service("estimation", config=config)
     svc.on(key, SensorFrame, handler)
@@ -235,6 +244,110 @@ def test_service_drops_and_counts_malformed_payloads(bus):
         thread.join(timeout=5)
         admin.close()
     assert not thread.is_alive()
+
+
+def overdue_gets(q, gets: int, timeout: float = 2e-6, overdue_s: float = 0.02, stop_at_first: bool = False) -> int:
+    """Timed gets on the empty queue ``q`` (half of them right after a put and get have left SimpleQueue's lock
+    free) that had not returned ``overdue_s`` s after they began; a helper thread's put then frees each one."""
+    began: list[float | None] = [None]
+    done, overdue = threading.Event(), [0]
+
+    def rescuer() -> None:
+        while not done.is_set():
+            time.sleep(0.005)
+            started = began[0]
+            if started is not None and time.perf_counter() - started > overdue_s:
+                overdue[0] += 1
+                q.put("rescue")
+                while began[0] is started:
+                    time.sleep(0.001)
+
+    def timed_get(seconds: float) -> None:
+        began[0] = time.perf_counter()
+        try:
+            q.get(timeout=seconds)
+        except queue.Empty:
+            pass
+        began[0] = None
+
+    helper = threading.Thread(target=rescuer, daemon=True)
+    helper.start()
+    for _ in range(gets // 2):
+        q.put(1)
+        q.get()
+        timed_get(1e-5)
+        q.put(1)
+        q.get()
+        timed_get(timeout)
+        while not q.empty():
+            q.get_nowait()  # a rescue that came late
+        if stop_at_first and overdue[0]:
+            break
+    done.set()
+    helper.join()
+    return overdue[0]
+
+
+def test_the_dispatcher_and_the_orchestrator_wait_no_longer_than_their_timeout(bus):
+    """The realtime plant stalled for good at tick 43 (CI): its dispatcher's queue.SimpleQueue.get(timeout) had
+    not returned, as CPython's can block past its timeout until a later put, and a plant waiting for its own
+    timer gets none. The dispatcher's queue and the orchestrator's event queue return within their timeouts
+    every time; SimpleQueue, under the same gets, does not."""
+    config = bus[0]
+    svc, admin = Service("estimation", config=config), BusClient(config)
+    link = RobotLink(admin.session, config.robot)
+    try:
+        assert overdue_gets(svc._queue, 40_000) == 0
+        assert overdue_gets(link.events, 40_000) == 0
+    finally:
+        link.close()
+        svc.close()
+        admin.close()
+    assert overdue_gets(queue.SimpleQueue(), 400_000, stop_at_first=True) >= 1  # what the two do not use
+
+
+def test_a_stuck_dispatcher_is_reported_with_where_it_is_stuck(bus, monkeypatch, caplog):
+    """A timer that blocks (here on an event, with the GIL free) past STUCK_AFTER_S: health names the line it
+    is stuck at and the log holds its stack, once; when it returns, the report is withdrawn."""
+    import services.runtime.service as service_module
+
+    monkeypatch.setattr(service_module, "STUCK_AFTER_S", 1.0)
+    config = bus[0]
+    release, entered = threading.Event(), threading.Event()
+
+    def blocking_timer() -> None:
+        if not entered.is_set():
+            entered.set()
+            release.wait(30)
+
+    svc = Service("estimation", config=config)
+    svc.every(0.05, blocking_timer)
+    thread = threading.Thread(target=svc.run, kwargs={"install_signals": False}, daemon=True)
+    admin = BusClient(config)
+
+    def info_after(condition) -> dict:
+        health = health_when(admin, config.robot, "estimation", lambda h: condition(h.info))
+        return {} if health is None else health.info
+
+    caplog.set_level("WARNING", logger="biped.runtime")
+    thread.start()
+    try:
+        assert not admin.wait_alive(config.robot, ["estimation"], timeout=30)
+        assert entered.wait(10)
+        info = info_after(lambda i: "stuck_in" in i)
+        assert re.fullmatch(r".*threading\.py:\d+ wait", info.get("stuck_in", "")), info  # the innermost frame
+        time.sleep(2.5)  # the watchdog looks every second: still one report of this stuck pass
+        stuck = [r for r in caplog.records if "dispatcher stuck" in r.getMessage()]
+        assert len(stuck) == 1 and "in blocking_timer" in stuck[0].getMessage()
+        release.set()
+        assert "stuck_in" not in info_after(lambda i: "stuck_in" not in i)
+        assert any("dispatcher moved on" in r.getMessage() for r in caplog.records)
+        assert thread.is_alive() and svc.handler_errors == 0
+    finally:
+        release.set()
+        svc.stop()
+        thread.join(timeout=5)
+        admin.close()
 
 
 def test_sigkilled_service_reported_gone_within_1s(bus):

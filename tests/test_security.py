@@ -239,7 +239,7 @@ def test_only_the_plant_role_declares_the_plants_liveliness_and_health(secure_bu
 
 def test_the_plant_sees_resets_only_from_the_orchestrator(secure_bus):
     config, open_as = secure_bus
-    received: queue.SimpleQueue[Reset] = queue.SimpleQueue()
+    received: queue.Queue[Reset] = queue.Queue()
     plant = open_as("plant")
     sub = plant.declare_subscriber(keys.reset(ROBOT), lambda s: received.put(decode(s.payload.to_bytes(), Reset)))
     orchestrator = open_as("orchestrator")

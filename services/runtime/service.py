@@ -27,8 +27,10 @@ import logging
 import os
 import queue
 import signal
+import sys
 import threading
 import time
+import traceback
 from typing import Any, Callable
 
 import zenoh
@@ -46,6 +48,7 @@ TickHandler = Callable[[int, dict[str, Any]], None]
 Check = Callable[[Any], "str | None"]
 LOG_EVERY_S = 5.0
 RATE_WINDOW_S = 2.0  # wall s over which health's tick_rate counts handled ticks
+STUCK_AFTER_S = 5.0  # wall s one pass of the dispatcher (a wait of at most 0.2 s, a handler, a timer) may take
 
 
 class Publisher:
@@ -86,7 +89,10 @@ class Service:
         self.robot = self.config.robot
         self.timing = self.config.timing
         self.session = zenoh.open(self.config.zenoh_config("client", role=name))
-        self._queue: queue.SimpleQueue[tuple[Callable[[bytes], None], bytes] | None] = queue.SimpleQueue()
+        # queue.Queue, not SimpleQueue: CPython's SimpleQueue.get(timeout) can block past its timeout until the
+        # next put (having taken its free lock it recomputes the time left, and a negative one waits forever),
+        # and a realtime plant waiting for its own timer gets no next put (tests/test_runtime_integration.py)
+        self._queue: queue.Queue[tuple[Callable[[bytes], None], bytes] | None] = queue.Queue()
         self._stop = threading.Event()
         self._started = time.monotonic()
         self._subscribers: list[zenoh.Subscriber] = []
@@ -107,6 +113,7 @@ class Service:
         self._last_tick_wall: float | None = None  # monotonic time of the last handled tick
         self._tick_walls: collections.deque[float] = collections.deque(maxlen=20_000)  # for tick_rate
         self.info: dict[str, str] = {}  # what the shell says of itself in health (e.g. the plant's kind)
+        self._pass_began: float | None = None  # monotonic time the dispatcher's current pass began
         self._token: zenoh.LivelinessToken | None = None  # declared by run(): alive = subscribed and dispatching
         self._health = self.session.declare_queryable(keys.health(self.robot, name), self._answer_health)
 
@@ -306,8 +313,12 @@ class Service:
         self._token = self.session.liveliness().declare_token(keys.alive(self.robot, self.name))
         log.info("%s: serving robot %s via %s, %s timing%s", self.name, self.robot, ", ".join(self.config.endpoints),
                  self.timing, "".join(f", {k} {self.info[k]}" for k in ("plant", "params") if k in self.info))
+        watchdog = threading.Thread(target=self._watch_dispatcher, args=(threading.get_ident(),),
+                                    name=f"{self.name}-watchdog", daemon=True)
+        watchdog.start()
         try:
             while not self._stop.is_set():
+                self._pass_began = time.monotonic()
                 try:
                     item = self._queue.get(timeout=self._next_timeout())
                 except queue.Empty:
@@ -321,6 +332,30 @@ class Service:
                      self.last_tick, self.handler_errors, sum(self.decode_errors.values()),
                      sum(sum(c.values()) for c in self.rejected.values()))
             self.close()
+
+    def _watch_dispatcher(self, dispatcher: int) -> None:
+        """Report a dispatcher pass that takes longer than STUCK_AFTER_S: log its Python stack once and
+        name where it is in health ``info["stuck_in"]`` until it moves on. (A native call that holds the GIL
+        stops this thread too; then the health queryable does not answer either.)"""
+        reported: float | None = None
+        while not self._stop.wait(1.0):
+            began = self._pass_began
+            stuck_for = 0.0 if began is None else time.monotonic() - began
+            if stuck_for < STUCK_AFTER_S:
+                if reported is not None:
+                    log.warning("%s: dispatcher moved on", self.name)
+                    self.info.pop("stuck_in", None)
+                    reported = None
+                continue
+            if reported == began:
+                continue
+            frame = sys._current_frames().get(dispatcher)
+            stack = traceback.extract_stack(frame) if frame is not None else []
+            self.info["stuck_in"] = (f"{stack[-1].filename}:{stack[-1].lineno} {stack[-1].name}" if stack
+                                     else "unknown")
+            log.error("%s: dispatcher stuck for %.0f s at tick %d in\n%s", self.name, stuck_for, self.last_tick,
+                      "".join(traceback.format_list(stack)).rstrip())
+            reported = began
 
     def _next_timeout(self) -> float:
         if not self._timers:
