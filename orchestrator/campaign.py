@@ -27,8 +27,12 @@ A campaign is a TOML file (see ``campaigns/quick.toml``)::
     duration = 0.0                      # s walked without pushes, learning (0 = none); the learner
                                         # disturbs its own steps as [params.learner.explore] says
     trial = 60.0                        # s per exploration trial (a fall ends one sooner)
-    learn_from_pushes = true            # false: the learner is frozen from the first push on, so the
-                                        # pushes measure only what exploring taught it
+    learn_from_pushes = true            # false: the learner is frozen from the first measured push on,
+                                        # so the pushes measure only what exploring (and training) taught it
+
+    [train]                             # training pushes before a learning run's measured pushes:
+    pushes = 0                          # pushes it learns from first (0 = none), drawn as [push] says but
+                                        # from their own seeds and trials, stored apart (training_pushes)
 
     [params.learner]                    # any section of the parameter tree (orchestrator/params.py):
     eta = 0.15                          # sim, cpg, capture_step, estimator, learner; unset fields keep
@@ -37,9 +41,9 @@ A campaign is a TOML file (see ``campaigns/quick.toml``)::
     [params.learner.gradient]
     lean_deadband = 0.03
 
-At most ``MAX_PLANNED_PUSHES`` pushes (modes x repeats x count), checked before
-planning. A fall ends the trial: the plant is reset and the campaign goes on
-with the next push after ``startup``. The impulses and delays are drawn once from
+At most ``MAX_PLANNED_PUSHES`` pushes ((modes x count + learning modes x
+train.pushes) x repeats), checked before planning. A fall ends the trial: the
+plant is reset and the campaign goes on with the next push after ``startup``. The impulses and delays are drawn once from
 ``seed`` and are the same for every mode (a paired comparison).
 """
 
@@ -58,7 +62,8 @@ import numpy as np
 from interfaces import LEARNING_MODES, Mode
 from orchestrator.params import StackParams
 
-MAX_PLANNED_PUSHES = 200_000  # modes x repeats x push.count, checked before the plan is made
+MAX_PLANNED_PUSHES = 200_000  # (modes x push.count + learning modes x train.pushes) x repeats, checked before planning
+TRAIN_STREAM = 1_000_033  # seed-sequence word that sets training draws and trials apart from the measured ones
 MAX_IMPULSE = 100.0  # N s: the Push message's limit (interfaces.experiment.Push.impulse)
 MAX_JITTER = 60.0  # s
 MAX_FILE_BYTES = 4 << 20  # a campaign file is read whole: 4 MiB at most
@@ -97,6 +102,10 @@ class Explore(msgspec.Struct, forbid_unknown_fields=True):
     learn_from_pushes: bool = True
 
 
+class Train(msgspec.Struct, forbid_unknown_fields=True):
+    pushes: Annotated[int, msgspec.Meta(ge=0, le=MAX_PLANNED_PUSHES)] = 0
+
+
 class Campaign(msgspec.Struct, forbid_unknown_fields=True):
     name: Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
     modes: Annotated[list[Mode], msgspec.Meta(min_length=1)]
@@ -107,6 +116,7 @@ class Campaign(msgspec.Struct, forbid_unknown_fields=True):
     record_steps: bool = False
     walk: Walk = msgspec.field(default_factory=Walk)
     explore: Explore = msgspec.field(default_factory=Explore)
+    train: Train = msgspec.field(default_factory=Train)
     params: StackParams = msgspec.field(default_factory=StackParams)
 
 
@@ -119,14 +129,22 @@ class PlannedPush:
     delay: float  # s after the earliest allowed time (startup or settle): the random phase
 
 
+def learner_folder(models_dir: Path, mode: str, repeat: int) -> Path:
+    """Where a learning run (mode, repeat) keeps its learner below a campaign's ``<out>/models``: the learning
+    service's BIPED_LEARNING_DIR, and the folder the in-process backend saves to."""
+    return models_dir / f"{mode}-r{repeat}"
+
+
 def _validate(c: Campaign) -> tuple[str, str] | None:
     """Checks the types cannot express: (key, reason) or None."""
     if not NAME_RE.fullmatch(c.name) or c.name.startswith(".") or ".." in c.name:
         return "name", (f"{c.name!r}: only letters, digits, '_', '.' and '-', no leading '.' and no '..' "
                         "(it names the folder runs/<name>)")
-    planned = len(c.modes) * c.repeats * c.push.count
+    learners = len(set(c.modes) & set(LEARNING_MODES))
+    planned = (len(c.modes) * c.push.count + learners * c.train.pushes) * c.repeats
     if planned > MAX_PLANNED_PUSHES:
-        return "push.count", (f"modes x repeats x count = {len(c.modes)} x {c.repeats} x {c.push.count} = {planned} "
+        return "push.count", (f"(modes x count + learning modes x train.pushes) x repeats = ({len(c.modes)} x "
+                              f"{c.push.count} + {learners} x {c.train.pushes}) x {c.repeats} = {planned} "
                               f"pushes planned, at most {MAX_PLANNED_PUSHES} allowed")
     imp = c.push.impulse
     if (imp.uniform is None) == (imp.values is None):
@@ -145,10 +163,13 @@ def _validate(c: Campaign) -> tuple[str, str] | None:
         return "push.direction", "must not be zero"
     if len(set(c.modes)) != len(c.modes):
         return "modes", f"duplicate modes in {c.modes}"
-    if (c.explore.duration > 0 or not c.explore.learn_from_pushes) and not set(c.modes) & set(LEARNING_MODES):
+    if (c.explore.duration > 0 or not c.explore.learn_from_pushes) and not learners:
         return "explore", f"explores or freezes a learner, but none of {c.modes} learns"
-    if not c.explore.learn_from_pushes and c.explore.duration == 0:
-        return "explore.learn_from_pushes", "false needs explore.duration > 0 (a learner frozen at zero learns nothing)"
+    if c.train.pushes > 0 and not learners:
+        return "train.pushes", f"trains a learner, but none of {c.modes} learns"
+    if not c.explore.learn_from_pushes and c.explore.duration == 0 and c.train.pushes == 0:
+        return "explore.learn_from_pushes", ("false needs explore.duration > 0 or train.pushes > 0 (a learner "
+                                             "frozen at zero learns nothing)")
     return None
 
 
@@ -176,17 +197,27 @@ def load(path: Path) -> tuple[Campaign, str]:
     return campaign, hashlib.sha256(data).hexdigest()
 
 
+def plan_training(c: Campaign, mode: str, repeat: int) -> list[PlannedPush]:
+    """The training pushes of learning run (``mode``, ``repeat``): ``train.pushes`` drawn as ``plan`` draws the
+    measured ones, from their own stream (the same for every learning mode)."""
+    impulses, delays = _draws(c, np.random.default_rng([c.seed, repeat, TRAIN_STREAM]), c.train.pushes)
+    return [PlannedPush(mode, repeat, i, round(float(impulses[i]), 4), round(float(delays[i]), 3))
+            for i in range(c.train.pushes)]
+
+
+def _draws(c: Campaign, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` impulses (N s) and delays (s) as ``[push]`` says."""
+    if c.push.impulse.uniform is not None:
+        impulses = rng.uniform(*c.push.impulse.uniform, n)
+    else:
+        impulses = np.resize(np.array(c.push.impulse.values, dtype=float), n)
+    delays = rng.uniform(0.0, c.push.jitter, n) if c.push.jitter > 0 else np.zeros(n)
+    return impulses, delays
+
+
 def plan(c: Campaign) -> list[PlannedPush]:
     """Every push of the campaign; each repeat has its own draws, the same for every mode."""
     n = c.push.count
-    draws = []
-    for r in range(c.repeats):
-        rng = np.random.default_rng([c.seed, r])
-        if c.push.impulse.uniform is not None:
-            impulses = rng.uniform(*c.push.impulse.uniform, n)
-        else:
-            impulses = np.resize(np.array(c.push.impulse.values, dtype=float), n)
-        delays = rng.uniform(0.0, c.push.jitter, n) if c.push.jitter > 0 else np.zeros(n)
-        draws.append((impulses, delays))
+    draws = [_draws(c, np.random.default_rng([c.seed, r]), n) for r in range(c.repeats)]
     return [PlannedPush(mode, r, i, round(float(imp[i]), 4), round(float(dl[i]), 3))
             for mode in c.modes for r, (imp, dl) in enumerate(draws) for i in range(n)]

@@ -79,6 +79,10 @@ def run_and_report(file: Path, out: Path | None = None, workers: int | None = No
         if in_process:
             print("biped campaign: --record: recordings are made on the bus; not with --in-process", file=sys.stderr)
             return 2
+        if c.train.pushes:
+            print("biped campaign: --record: not with [train] pushes (a training push and a measured push share "
+                  "their numbers)", file=sys.stderr)
+            return 2
         if max(record) >= c.push.count:
             print(f"biped campaign: --record: push {max(record)} is beyond the file's {c.push.count} pushes per run",
                   file=sys.stderr)
@@ -152,7 +156,7 @@ def reset_learners(out: Path, runs: set[tuple[str, int]]) -> list[Path]:
     models = (out / "models").resolve()
     gone = []
     for mode, repeat in sorted(runs):
-        folder = out / "models" / f"{mode}-r{repeat}"
+        folder = campaign_file.learner_folder(out / "models", mode, repeat)
         if folder.is_symlink() or not folder.exists():
             continue
         if folder.resolve().parent != models:
@@ -216,10 +220,12 @@ def _measure(c: campaign_file.Campaign, store: ResultStore, file: Path, file_has
                and (modes is None or p.mode in modes)]
     reset_learners(out, {(p.mode, p.repeat) for p in pending if p.mode in LEARNING_MODES})
     n_workers = len(attach) if attach else workers or c.workers
-    exploring = {(p.mode, p.repeat) for p in pending if p.mode in LEARNING_MODES} if c.explore.duration else set()
-    explore_note = f"; {len(exploring)} learning runs explore {c.explore.duration:g} s first" if exploring else ""
+    runs = {(p.mode, p.repeat) for p in pending if p.mode in LEARNING_MODES}
+    first = [f"explore {c.explore.duration:g} s"] * bool(c.explore.duration) + [
+        f"learn from {c.train.pushes} training pushes"] * bool(c.train.pushes)
+    first_note = f"; {len(runs)} learning runs {' and '.join(first)} first" if runs and first else ""
     print(f"campaign {c.name}: {len(pending)} pushes to run ({len(done)} already stored), {n_workers} workers -> {out}"
-          f"{explore_note}", flush=True)
+          f"{first_note}", flush=True)
     recordings = PushRecordings(c, record, out / "recordings", dict(
         command=f"biped campaign run {file}", campaign=c.name, code_version=store.code_version,
         environment=store.environment_label, params=params)) \
@@ -249,7 +255,8 @@ def main(args: argparse.Namespace) -> int:
         except campaign_file.CampaignError as exc:
             print(f"biped campaign: {exc}", file=sys.stderr)
             return 2
-        print(f"{args.file}: ok ({len(c.modes)} modes x {c.push.count} pushes)")
+        training = f", {c.train.pushes} training pushes per learning run" if c.train.pushes else ""
+        print(f"{args.file}: ok ({len(c.modes)} modes x {c.push.count} pushes{training})")
         return 0
     if args.action == "report":
         from orchestrator.report import write_report

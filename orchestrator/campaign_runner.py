@@ -14,7 +14,8 @@ and the two ways to run blocks in parallel:
   times; then the campaign fails with one line (``CampaignFailed``). Every process is
   leashed (orchestrator.stack): it dies with the orchestrator;
 * in process (``run_campaign(..., in_process=True)``): each worker is a process with an
-  ``inproc.InProcessBackend``, writing to the same database.
+  ``inproc.InProcessBackend``, writing to the same database; at the end of each learning run it
+  saves the learner in ``<out>/models/<mode>-r<repeat>``, where the learning service keeps its own.
 
 Both hand the services (or the in-process nodes) the campaign's resolved parameter tree.
 """
@@ -34,15 +35,16 @@ from pathlib import Path
 
 import zenoh
 
-from interfaces import FallEvent, GroundTruth, PushApplied, SafetyEvent, mode_services
+from interfaces import LEARNING_MODES, FallEvent, GroundTruth, PushApplied, SafetyEvent, mode_services
 from interfaces.robot import CONTROL_DT
-from orchestrator.campaign import Campaign, PlannedPush
+from orchestrator.campaign import Campaign, PlannedPush, learner_folder
 from orchestrator.link import Liveliness, RobotLink
 from orchestrator.params import service_env
 from orchestrator.protocol import Block, StackFailure, blocks, run_block
 from orchestrator.results import PushResult, ResultStore, ResultStoreError
 from orchestrator.stack import (LocalStack, endpoint_reachable, proc_state, start_router, stop_pid_file,
                                stop_process)
+from services.learning.store import ModelStoreError
 from services.runtime import health
 from services.runtime.config import RuntimeConfig
 
@@ -416,7 +418,7 @@ class ServiceBackend(BusBackend):
         services = mode_services(mode)
         self.repeat = repeat
         env = {**self.params_env, "BIPED_SEED": str(self.c.seed),
-               "BIPED_LEARNING_DIR": str(self.models_dir / f"{mode}-r{repeat}")}
+               "BIPED_LEARNING_DIR": str(learner_folder(self.models_dir, mode, repeat))}
         generation = self.router.ensure() if self.router is not None else self.generation
         if (self.stack is not None and (self.stack.services, self.stack.extra_env) == (services, env)
                 and generation == self.generation and self._failure() is None):
@@ -594,11 +596,25 @@ def _in_process_worker(c: Campaign, todo, faults, db_dir: str, index: int) -> No
         try:
             while (block := todo.get()) is not None:
                 run_block(c, block, backend, store, index)
+                if block.pushes[0].mode in LEARNING_MODES:
+                    _save_learner(backend, Path(db_dir) / "models")
         finally:
             store.close()
     except ResultStoreError as exc:
         faults.put(f"worker {index}: {exc}")
         sys.exit(2)
+
+
+def _save_learner(backend, models_dir: Path) -> None:
+    """Keep what an in-process learning run learned, as the learning service keeps its own (a fault is logged:
+    the pushes are stored already)."""
+    try:
+        folder = backend.save_learner(models_dir)
+    except (ModelStoreError, OSError) as exc:
+        log.warning("%s: the learner was not saved: %s", backend.robot, exc)
+        return
+    if folder is not None:
+        log.info("%s: learner saved in %s", backend.robot, folder)
 
 
 def _exit_with_parent() -> None:

@@ -16,6 +16,7 @@ import copy
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -23,7 +24,7 @@ import numpy as np
 from interfaces import (FallEvent, FootstepPlan, GroundTruth, JointTargets, LearnedOffsets, Push, PushApplied,
                         StepEvent, WalkCommand, decode, encode, mode_uses)
 from interfaces.robot import CONTROL_DT
-from orchestrator.campaign import Campaign
+from orchestrator.campaign import Campaign, learner_folder
 from orchestrator.params import StackParams
 from orchestrator.protocol import RecentPhases, StackFailure
 from orchestrator.trial import PushSpec, Recording
@@ -32,6 +33,7 @@ from services.analytic.service import AnalyticNode
 from services.estimation.service import EstimationNode
 from services.learning.learner import WalkLearner
 from services.learning.service import LearningNode, UpdateJob, step_ends
+from services.learning.store import ModelStore
 from services.motion.service import MotionNode
 
 #: what a tick gives the caller: the controllers' outputs of that tick
@@ -188,6 +190,15 @@ class InProcessBackend:
 
     def abort(self) -> None:
         self.stack, self.serving = None, None
+
+    def save_learner(self, models_dir: Path) -> Path | None:
+        """Save the learner of the learning run this backend serves in ``models_dir/<mode>-r<repeat>`` (the
+        layout of ``ServiceBackend``'s learning folders); its folder, or None if no stack runs (a stack
+        failure dropped it). ModelStoreError if it cannot be saved."""
+        if self.stack is None or self.serving is None:
+            return None
+        mode, repeat = self.serving
+        return ModelStore(learner_folder(models_dir, mode, repeat)).save(self.stack.learner)
 
 
 @lru_cache(maxsize=None)

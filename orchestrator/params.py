@@ -92,6 +92,19 @@ def add_params_argument(parser) -> None:
                              "learner) or a .toml/.json file of them; `biped params` prints every default")
 
 
+def campaign_params(path: Path | None) -> dict:
+    """The [params] tree of a campaign file as builtins ({} without one); a file that cannot be run is a
+    UsageError (its one-line CampaignError)."""
+    if path is None:
+        return {}
+    from orchestrator.campaign import CampaignError, load
+
+    try:
+        return to_builtins(load(Path(path))[0].params)
+    except CampaignError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def params_from_args(args, *layers: dict) -> StackParams:
     """The tree of ``layers`` plus ``args.params``; a bad value is a UsageError (one line naming it, exit 2)."""
     try:

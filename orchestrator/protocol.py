@@ -25,8 +25,12 @@ on one ``Backend``:
   of ``explore.trial`` s (a fall ends one sooner, the next starts with a new Reset), learning
   while its learner disturbs its own steps (``[params.learner.explore]``); each such trial is
   stored (``ResultStore.write_exploration``). With ``learn_from_pushes = false`` the learner is
-  frozen from the first push on. A stack failure while exploring stores the run's pushes
-  invalid (``--resume`` replays the run, exploration included).
+  frozen from the first measured push on. A stack failure while exploring stores the run's pushes
+  invalid (``--resume`` replays the run, exploration included);
+* a learning run with ``[train] pushes`` then learns from that many training pushes
+  (``campaign.plan_training``: their own impulses, delays and trial seeds), measured as above and
+  stored apart (``ResultStore.write_training_push``), before its first measured push; a
+  ``--resume`` that replays the run trains again.
 
 Lockstep makes a trial a function of its seed and its pushes, so the two backends
 (services on a bus: ``campaign_runner.ServiceBackend``; the in-process chain:
@@ -43,7 +47,7 @@ import numpy as np
 from interfaces import LEARNING_MODES, FallEvent, GroundTruth, PushApplied
 from interfaces.robot import CONTROL_DT
 from orchestrator import gait_metrics
-from orchestrator.campaign import Campaign, PlannedPush
+from orchestrator.campaign import TRAIN_STREAM, Campaign, PlannedPush, plan_training
 from orchestrator.results import PushResult, ResultStore
 
 log = logging.getLogger("biped.campaign")
@@ -109,9 +113,14 @@ def trial_seed(c: Campaign, repeat: int, part: int, trial: int) -> int:
     return int(np.random.SeedSequence([c.seed, repeat, part, trial]).generate_state(1)[0])
 
 
+def train_seed(c: Campaign, repeat: int, trial: int) -> int:
+    """The plant seed of a learning run's ``trial``-th training trial (not any measured push's trial)."""
+    return trial_seed(c, repeat, TRAIN_STREAM, trial)
+
+
 def explore_seed(c: Campaign, repeat: int, trial: int) -> int:
     """The plant seed of a learning run's ``trial``-th exploration trial (not any push trial's)."""
-    return int(np.random.SeedSequence([c.seed, repeat, EXPLORE_STREAM, trial]).generate_state(1)[0])
+    return trial_seed(c, repeat, EXPLORE_STREAM, trial)
 
 
 class RecentPhases:
@@ -147,12 +156,7 @@ def run_block(c: Campaign, block: Block, backend: Backend, store: ResultStore, w
               on_result=None) -> None:
     """Measure the pushes of one block in order on ``backend``, each stored exactly once (valid or not);
     ``on_result(result)`` sees every stored push."""
-    mode = block.pushes[0].mode
-    trial_id = 0
-    earliest: int | None = None  # None: the next push needs a fresh trial first
-    sent_ahead: tuple[int, int] | None = None  # (push index, tick) of a push already sent to the plant
-    trials = 0
-    learning = c.explore.learn_from_pushes
+    mode, repeat = block.pushes[0].mode, block.pushes[0].repeat
 
     def record(result: PushResult) -> None:
         store.write_push(result)
@@ -160,20 +164,36 @@ def run_block(c: Campaign, block: Block, backend: Backend, store: ResultStore, w
             on_result(result)
 
     if mode in LEARNING_MODES and c.explore.duration > 0:
-        failure = explore(c, mode, block.pushes[0].repeat, backend, store, worker)
+        failure = explore(c, mode, repeat, backend, store, worker)
         if failure is not None:
             for push in block.pushes:
                 record(invalid(c, push, 0, f"stack failure while exploring: {failure}"))
             return
+    if mode in LEARNING_MODES and c.train.pushes > 0:
+        store.discard_training(mode, repeat)  # an earlier attempt's, cut short
+        push_loop(c, plan_training(c, mode, repeat), backend, store, worker, True,
+                  lambda trial: train_seed(c, repeat, trial), store.write_training_push)
+    push_loop(c, block.pushes, backend, store, worker, c.explore.learn_from_pushes,
+              lambda trial: trial_seed(c, repeat, block.part, trial), record)
 
-    for k, push in enumerate(block.pushes):
-        following = block.pushes[k + 1] if k + 1 < len(block.pushes) else None
+
+def push_loop(c: Campaign, pushes: list[PlannedPush], backend: Backend, store: ResultStore, worker: int,
+              learning: bool, seed_of, record) -> None:
+    """Measure ``pushes`` of one (mode, repeat) in order (module docstring), the learner learning or frozen;
+    the ``trial``-th trial is Reset with ``seed_of(trial)``, each result goes to ``record``."""
+    mode = pushes[0].mode
+    trial_id = 0
+    earliest: int | None = None  # None: the next push needs a fresh trial first
+    sent_ahead: tuple[int, int] | None = None  # (push index, tick) of a push already sent to the plant
+    trials = 0
+    for k, push in enumerate(pushes):
+        following = pushes[k + 1] if k + 1 < len(pushes) else None
         unpushed_falls = 0
         while True:
             try:
                 if earliest is None:
                     backend.prepare(mode, push.repeat)
-                    seed = trial_seed(c, push.repeat, block.part, trials)
+                    seed = seed_of(trials)
                     trials += 1
                     first = backend.new_trial(mode, c.walk.step_size, seed, learning)
                     trial_id = store.new_trial(worker, backend.robot, mode, seed)

@@ -48,6 +48,10 @@ explorations  one row per self-exploration trial of a learning run (campaign
           ``[explore]``): mode, repeat, trial_id, walked (s from Reset to the
           fall or the trial's end), fell, wall_time (unix time), discarded (unix
           time when the run began exploring again, on --resume; else NULL)
+training_pushes  one row per training push of a learning run (campaign
+          ``[train]``): the columns of pushes (push_index numbers the run's
+          training pushes), discarded (unix time when the run trained again, on
+          --resume; else NULL)
 """
 
 from __future__ import annotations
@@ -94,6 +98,8 @@ CREATE TABLE IF NOT EXISTS moved_steps (
 CREATE TABLE IF NOT EXISTS explorations (
     id INTEGER PRIMARY KEY, mode TEXT NOT NULL, repeat INTEGER NOT NULL, trial_id INTEGER, walked REAL,
     fell INTEGER, wall_time REAL, discarded REAL);
+CREATE TABLE IF NOT EXISTS training_pushes (
+    id INTEGER PRIMARY KEY, {_PUSH_DEFS}, discarded REAL);
 """
 
 DB_NAME = "results.sqlite"
@@ -323,16 +329,32 @@ class ResultStore:
                                  f"SELECT id, {PUSH_COLUMNS}, ? FROM pushes WHERE id = ?", (time.time(), old[0]))
                 self._move_steps(db, old[0], "invalid_attempts", int(cur.lastrowid))
                 db.execute("DELETE FROM pushes WHERE id = ?", (old[0],))
-            cur = db.execute(
-                f"INSERT INTO pushes ({PUSH_COLUMNS}) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (r.mode, r.repeat, r.push_index, r.trial_id, r.impulse, r.direction[0], r.direction[1], r.duration,
-                 r.at_tick, r.phase, int(r.valid), int(r.fell), r.time_to_fall, r.max_tilt,
-                 len(r.step_sizes), json.dumps(r.step_sizes), time.time(), None if r.valid else r.reason))
-            push_id = cur.lastrowid
+            push_id = self._insert_push(db, "pushes", r)
             db.executemany(
                 f"INSERT INTO steps (push_id, {STEP_COLUMNS}) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 [(push_id, s["step_index"], s["t_after_push"], s["size_x"], s["size_y"], s["duration"],
                   s["commanded_x"], s["theta_pitch_e"], s["theta_roll_e"]) for s in r.steps])
+
+    @staticmethod
+    def _insert_push(db: sqlite3.Connection, table: str, r: PushResult) -> int:
+        """Insert the columns of push ``r`` into ``table``; its row id."""
+        cur = db.execute(
+            f"INSERT INTO {table} ({PUSH_COLUMNS}) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (r.mode, r.repeat, r.push_index, r.trial_id, r.impulse, r.direction[0], r.direction[1], r.duration,
+             r.at_tick, r.phase, int(r.valid), int(r.fell), r.time_to_fall, r.max_tilt,
+             len(r.step_sizes), json.dumps(r.step_sizes), time.time(), None if r.valid else r.reason))
+        return int(cur.lastrowid)
+
+    def write_training_push(self, r: PushResult) -> None:
+        """Store one training push of run (r.mode, r.repeat), valid or not (its steps are not stored)."""
+        with self._transaction(f"cannot store training push {r.mode}/r{r.repeat}/{r.push_index}") as db:
+            self._insert_push(db, "training_pushes", r)
+
+    def discard_training(self, mode: str, repeat: int) -> None:
+        """Mark the stored training pushes of run (mode, repeat) discarded: the run trains again."""
+        with self._transaction(f"cannot discard the training of {mode}/r{repeat}") as db:
+            db.execute("UPDATE training_pushes SET discarded = ? WHERE mode = ? AND repeat = ? AND discarded IS NULL",
+                       (time.time(), mode, repeat))
 
     def write_exploration(self, mode: str, repeat: int, trial_id: int, walked: float, fell: bool) -> None:
         """Store one self-exploration trial of run (mode, repeat): ``walked`` s, whether it ended in a fall."""

@@ -12,10 +12,12 @@ import sys
 import time
 from pathlib import Path
 
+import msgspec
 import pytest
 
 from orchestrator import campaign as cf
-from orchestrator.stack import proc_state
+from orchestrator.stack import process_exited
+from services.learning.store import ModelStore
 
 def write(tmp_path: Path, text: str) -> Path:
     p = tmp_path / "c.toml"
@@ -54,8 +56,7 @@ def test_malformed_campaign_names_file_key_reason(tmp_path, tiny_campaign, edit,
 def test_malformed_campaign_exits_2_with_one_line_and_starts_nothing(tmp_path, tiny_campaign):
     path = write(tmp_path, tiny_campaign.text(push={"count": 2}).replace("[0.5, 5.0]", "[-0.5, 5.0]"))
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "campaign", "run", str(path), "--out", str(out)],
-                          capture_output=True, text=True, timeout=60)
+    proc = campaign_cli("run", str(path), "--out", str(out), timeout=60)
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "push.impulse.values" in proc.stderr
     assert not out.exists()
@@ -110,6 +111,23 @@ def test_plan_is_paired_across_modes_and_reproducible(tiny_campaign):
 def campaign_env(private_config, tmp_path):
     config = private_config("unused")
     return {**os.environ, "BIPED_ZENOH_CONNECT": config.endpoints[0], "BIPED_RUN_DIR": str(tmp_path / "run")}
+
+
+def campaign_cli(*args: str, timeout: float = 120, **kw) -> subprocess.CompletedProcess:
+    """``biped campaign *args`` in a process, its output captured."""
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", "campaign", *args], capture_output=True,
+                          text=True, timeout=timeout, **kw)
+
+
+def run_on_both_backends(path: Path, private_config, tmp_path: Path):
+    """Run campaign ``path`` on the service processes, then in process; yield (backend, out folder, stdout) after
+    each run succeeded."""
+    for run, extra in (("services", ()), ("inproc", ("--in-process",))):
+        out = tmp_path / run
+        done = campaign_cli("run", str(path), "--out", str(out), *extra, timeout=300,
+                            env=campaign_env(private_config, tmp_path / run))
+        assert done.returncode == 0, done.stdout + done.stderr
+        yield run, out, done.stdout
 
 
 def start_campaign(path: Path, out: Path, env: dict, *extra: str) -> subprocess.Popen:
@@ -195,7 +213,7 @@ def test_a_resumed_campaign_replaces_the_killed_orchestrators_router(tmp_path, p
         text, _ = again.communicate(timeout=240)
         assert again.returncode == 0, text
         assert [r[1] for r in rows(out)] == list(range(3))
-        assert proc_state(old_router) in (None, "Z"), f"the old router {old_router} still runs"
+        assert process_exited(old_router), f"the old router {old_router} still runs"
     finally:
         kill_tree_leftovers(out)
 
@@ -213,9 +231,9 @@ def test_the_in_process_workers_exit_with_a_killed_orchestrator(tmp_path, privat
         os.kill(proc.pid, signal.SIGKILL)  # the orchestrator alone: SIGKILL runs no clean-up
         proc.wait(timeout=10)
         deadline = time.monotonic() + 10
-        while any(proc_state(w) not in (None, "Z") for w in workers) and time.monotonic() < deadline:
+        while not all(process_exited(w) for w in workers) and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert all(proc_state(w) in (None, "Z") for w in workers), "a worker outlived its orchestrator"
+        assert all(process_exited(w) for w in workers), "a worker outlived its orchestrator"
         assert len(rows(out)) < 40
     finally:
         for w in workers:
@@ -309,7 +327,7 @@ def test_a_campaign_rerun_measures_the_same_pushes(tmp_path, private_config, tin
 def test_in_process_resume_replays_a_learning_run_cut_short(tmp_path, tiny_campaign):
     """A learning run interrupted in the middle cannot go on learning identically: the resume discards its
     stored pushes (one line, moved to discarded_pushes) and replays it from its first push, storing the same
-    outcomes as the uninterrupted run."""
+    outcomes as the uninterrupted run; each run leaves its learner in <out>/models/<mode>-r<repeat>."""
     path, out = tiny_campaign(**{**LEARNING, "push": {**LEARNING["push"], "count": 2}}), tmp_path / "out"
     cli = [sys.executable, "-m", "orchestrator.cli", "campaign", "run", str(path), "--out", str(out), "--in-process"]
     first = subprocess.run(cli, capture_output=True, text=True, timeout=300)
@@ -319,6 +337,10 @@ def test_in_process_resume_replays_a_learning_run_cut_short(tmp_path, tiny_campa
     con = sqlite3.connect(out / "results.sqlite")
     assert con.execute("SELECT count(*), max(valid) FROM pushes").fetchone() == (2, 1)
     uninterrupted = con.execute(outcome).fetchall()
+    saved = out / "models" / "learned_only-r0"  # the learner as the run left it, where the services keep theirs
+    meta, _ = ModelStore(saved).load()
+    assert meta["n_updates"] > 0 and meta["params"]["eta"] == 0.3
+    first_saved = (saved / "current" / "learner.json").stat().st_mtime_ns
     con.execute("DELETE FROM pushes WHERE push_index = 1")  # as if killed after the first push
     con.commit()
     con.close()
@@ -332,6 +354,9 @@ def test_in_process_resume_replays_a_learning_run_cut_short(tmp_path, tiny_campa
     assert con.execute("SELECT push_index, discard_reason LIKE 'learning run cut short%' FROM discarded_pushes"
                        ).fetchall() == [(0, 1)]
     con.close()
+    replayed, _ = ModelStore(saved).load()  # the replay started from zero and saved the same learner again
+    assert (saved / "current" / "learner.json").stat().st_mtime_ns > first_saved
+    assert {k: replayed[k] for k in ("n_updates", "n_steps", "xi_ref")} == {k: meta[k] for k in ("n_updates", "n_steps", "xi_ref")}
 
 
 EXPLORING = {**LEARNING, "push": {**LEARNING["push"], "count": 2},
@@ -366,17 +391,95 @@ def test_a_learning_run_explores_first_then_meets_its_pushes_frozen(tmp_path, ti
     store.close()
 
 
+TRAINING = {**LEARNING, "push": {**LEARNING["push"], "count": 2}, "train": {"pushes": 3},
+            "explore": {"learn_from_pushes": False}}
+
+
+def test_a_learning_run_trains_first_then_meets_its_pushes_frozen(tmp_path, tiny_campaign):
+    """[train]: the learning run learns from 3 training pushes (own draws and trial seeds, stored apart), then
+    its measured pushes come with the learner frozen; the report says so."""
+    from orchestrator import protocol
+    from orchestrator.inproc import InProcessBackend
+    from orchestrator.report import write_report
+    from orchestrator.results import ResultStore
+
+    c, _ = cf.load(tiny_campaign(**TRAINING))
+    assert cf.plan_training(c, "learned_only", 0) == cf.plan_training(c, "learned_only", 0)
+    assert [p.delay for p in cf.plan_training(c, "learned_only", 0)] != [p.delay for p in cf.plan(c)][:3]
+    backend, store = InProcessBackend(c), ResultStore(tmp_path)
+    store.write_campaign(c.name, "c.toml", "-", "test", msgspec.to_builtins(c), {}, "in-process")
+    starts = []  # (seed, learning, the learner's updates) at the start of every trial
+    new_trial = backend.new_trial
+
+    def counting(mode, step_size, seed, learning=True):
+        starts.append((seed, learning, backend.stack.learner.n_updates))
+        return new_trial(mode, step_size, seed, learning)
+
+    backend.new_trial = counting
+    [block] = protocol.blocks(cf.plan(c), 1)
+    protocol.run_block(c, block, backend, store)
+    store.close()
+    con = sqlite3.connect(tmp_path / "results.sqlite")
+    trained = con.execute("SELECT push_index, valid, fell, discarded FROM training_pushes ORDER BY id").fetchall()
+    measured = con.execute("SELECT push_index, valid FROM pushes ORDER BY id").fetchall()
+    con.close()
+    assert trained == [(0, 1, 0, None), (1, 1, 0, None), (2, 1, 0, None)] and measured == [(0, 1), (1, 1)]
+    assert [learning for _, learning, _ in starts] == [True, False]  # 0.5 N s: one trial each, all survived
+    assert starts[0][0] == protocol.train_seed(c, 0, 0) != protocol.trial_seed(c, 0, 0, 0) == starts[1][0]
+    learned = starts[1][2]
+    assert learned > starts[0][2] == 0 and backend.stack.learner.n_updates == learned
+    write_report(tmp_path)
+    report = (tmp_path / "report.md").read_text()
+    assert "## Training pushes before the measured ones" in report and "frozen" in report
+    assert "| learned_only | 1 | 3 | 0 | 0 | 0.0% (0 of 1) | 0.0% (0 of 1) |" in report
+
+
+@pytest.mark.integration
+def test_a_training_campaign_stores_the_same_training_on_both_backends(tmp_path, private_config, tiny_campaign):
+    """The services and the in-process chain train alike: the same training pushes, then the same measured ones."""
+    stored = {}
+    for run, out, stdout in run_on_both_backends(tiny_campaign(**TRAINING), private_config, tmp_path):
+        assert "1 learning runs learn from 3 training pushes first" in stdout
+        con = sqlite3.connect(out / "results.sqlite")
+        # at_tick counts from the plant's start, which the services reach after a start-up of their own:
+        # compared as ticks since the first push of the table (each table's pushes are one trial here)
+        stored[run] = [[(i, imp, tick - rows[0][2], *rest) for i, imp, tick, *rest in rows] for rows in (
+            con.execute(f"SELECT push_index, impulse, at_tick, valid, fell, max_tilt, step_sizes FROM {t} "
+                        "ORDER BY id").fetchall() for t in ("training_pushes", "pushes"))]
+        trials = [con.execute(f"SELECT COUNT(DISTINCT trial_id) FROM {t}").fetchone()[0]
+                  for t in ("training_pushes", "pushes")]
+        con.close()
+        assert [len(rows) for rows in stored[run]] == [3, 2] and trials == [1, 1]
+    assert stored["services"] == stored["inproc"]
+
+
+@pytest.mark.parametrize("edit, reason", [
+    ({"modes": ["open_loop"], "train": {"pushes": 3}}, "train.pushes: trains a learner, but none"),
+    ({"push": {"count": 100_000}, "train": {"pushes": 100_001}}, "push.count: (modes x count + learning modes"),
+])
+def test_training_without_a_learner_or_beyond_the_plan_limit_is_refused(tiny_campaign, edit, reason):
+    with pytest.raises(cf.CampaignError, match=re.escape(reason)):
+        cf.load(tiny_campaign(**{**LEARNING, **edit}))
+
+
+def test_the_cli_names_the_training_and_refuses_to_record_it(tmp_path, tiny_campaign):
+    """validate counts the training pushes; --record with [train] is one line, exit 2, nothing run."""
+    path = tiny_campaign(**TRAINING)
+    validate = campaign_cli("validate", str(path))
+    assert validate.returncode == 0 and "1 modes x 2 pushes, 3 training pushes per learning run" in validate.stdout
+    record = campaign_cli("run", str(path), "--out", str(tmp_path / "out"), "--record", "0")
+    assert record.returncode == 2 and record.stderr.strip().splitlines() == [
+        "biped campaign: --record: not with [train] pushes (a training push and a measured push share their "
+        "numbers)"]
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.integration
 def test_an_exploring_campaign_stores_its_exploration_and_reports_it(tmp_path, private_config, tiny_campaign):
     """The services and the in-process chain explore alike: the same exploration trials, the same pushes."""
-    path, stored = tiny_campaign(**EXPLORING), {}
-    for run, extra in (("services", ()), ("inproc", ("--in-process",))):
-        out = tmp_path / run
-        done = subprocess.run([sys.executable, "-m", "orchestrator.cli", "campaign", "run", str(path), "--out",
-                               str(out), *extra], capture_output=True, text=True, timeout=300,
-                              env=campaign_env(private_config, tmp_path / run))
-        assert done.returncode == 0, done.stdout + done.stderr
-        assert "1 learning runs explore 12 s first" in done.stdout
+    stored = {}
+    for run, out, stdout in run_on_both_backends(tiny_campaign(**EXPLORING), private_config, tmp_path):
+        assert "1 learning runs explore 12 s first" in stdout
         con = sqlite3.connect(out / "results.sqlite")
         trials = con.execute("SELECT mode, repeat, walked, fell, discarded FROM explorations ORDER BY id").fetchall()
         pushes = con.execute("SELECT push_index, valid, fell, time_to_fall, max_tilt, step_sizes FROM pushes "

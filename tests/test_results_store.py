@@ -504,7 +504,8 @@ def test_the_plan_size_is_bounded_before_planning(tmp_path, campaign_text):
     started = time.monotonic()
     run, validate = clis(("run", str(path), "--out", str(tmp_path / "out"), "--in-process"), ("validate", str(path)))
     line = one_line_error(run)
-    assert line == (f"biped campaign: {path}: push.count: modes x repeats x count = 4 x 1000 x 100000 = 400000000 "
+    assert line == (f"biped campaign: {path}: push.count: (modes x count + learning modes x train.pushes) x "
+                    f"repeats = (4 x 100000 + 2 x 0) x 1000 = 400000000 "
                     f"pushes planned, at most {cf.MAX_PLANNED_PUSHES} allowed")
     assert one_line_error(validate) == line
     assert time.monotonic() - started < 60 and not (tmp_path / "out").exists()

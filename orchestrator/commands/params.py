@@ -25,18 +25,8 @@ def _toml(tree: dict, prefix: str = "") -> list[str]:
 
 
 def main(args: argparse.Namespace) -> int:
-    import sys
+    from orchestrator.params import campaign_params, params_from_args, to_builtins
 
-    from orchestrator import campaign as campaign_file
-    from orchestrator.params import params_from_args, to_builtins
-
-    base = {}
-    if args.campaign:
-        try:
-            base = to_builtins(campaign_file.load(args.campaign)[0].params)
-        except campaign_file.CampaignError as exc:
-            print(f"biped params: {exc}", file=sys.stderr)
-            return 2
-    tree = to_builtins(params_from_args(args, base))
+    tree = to_builtins(params_from_args(args, campaign_params(args.campaign)))
     print(json.dumps(tree) if args.json else "\n".join(_toml({"params": tree})))
     return 0

@@ -4,6 +4,7 @@ arrays; the only module of the report that speaks SQL."""
 from __future__ import annotations
 
 import json
+import math
 import sqlite3
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +28,35 @@ class Campaign:
     environment: str = "not recorded"  # the numerical environment's label (orchestrator/provenance.py)
     trial_environments: dict[str, int] = field(default_factory=dict)  # environment label -> trials it measured
     exploration: dict[str, Exploration] = field(default_factory=dict)  # learning mode -> its self-exploration
-    learn_from_pushes: bool = True  # False: the learners were frozen from their first push on
+    learn_from_pushes: bool = True  # False: the learners were frozen from their first measured push on
+    training: dict[str, Training] = field(default_factory=dict)  # learning mode -> its training pushes
+
+
+@dataclass(frozen=True)
+class Training:
+    """A learning mode's training pushes before its measured ones, over its runs (repeats)."""
+
+    runs: int
+    pushes: int  # valid training pushes
+    invalid: int
+    falls: int
+    first_quarter: tuple[int, int]  # (falls, valid pushes) of the first quarter of each run's training pushes
+    last_quarter: tuple[int, int]  # the same, last quarter
+
+
+def _training(rows: list[tuple]) -> dict[str, Training]:
+    """Per mode, the summary of its (mode, repeat, push_index, valid, fell) training rows."""
+    out = {}
+    for mode in dict.fromkeys(r[0] for r in rows):
+        mine = [r for r in rows if r[0] == mode]
+        valid = [r for r in mine if r[3] == 1]
+        count = {rep: max(r[2] for r in mine if r[1] == rep) + 1 for rep in {r[1] for r in mine}}
+        quarter = {rep: math.ceil(n / 4) for rep, n in count.items()}
+        first_q = [r for r in valid if r[2] < quarter[r[1]]]
+        last_q = [r for r in valid if r[2] >= count[r[1]] - quarter[r[1]]]
+        out[mode] = Training(len(count), len(valid), len(mine) - len(valid), sum(r[4] for r in valid),
+                             (sum(r[4] for r in first_q), len(first_q)), (sum(r[4] for r in last_q), len(last_q)))
+    return out
 
 
 @dataclass(frozen=True)
@@ -80,6 +109,9 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
         explored = [] if "explorations" not in tables else db.execute(
             "SELECT mode, COUNT(DISTINCT repeat), COUNT(*), SUM(walked), SUM(fell) FROM explorations "
             "WHERE discarded IS NULL GROUP BY mode").fetchall()
+        trained = [] if "training_pushes" not in tables else db.execute(
+            "SELECT mode, repeat, push_index, valid, fell FROM training_pushes WHERE discarded IS NULL "
+            "ORDER BY id").fetchall()
         walking = dict(db.execute("SELECT mode, SUM(walking_fall) FROM trials GROUP BY mode"))
         versions, environments = ({} if column not in columns["trials"] else dict(db.execute(
             f"SELECT {column}, COUNT(*) FROM trials WHERE {column} IS NOT NULL GROUP BY {column}"))
@@ -104,7 +136,7 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
                         environment_label(json.loads(row[7])) if row[7] else "not recorded", environments,
                         {m: Exploration(int(runs), int(n), float(walked), int(falls))
                          for m, runs, n, walked, falls in explored},
-                        bool(spec.get("explore", {}).get("learn_from_pushes", True))) if row else \
+                        bool(spec.get("explore", {}).get("learn_from_pushes", True)), _training(trained)) if row else \
         Campaign("unknown", "unknown", "unknown", "unknown", "unknown", None)
     return campaign, {m: ModePushes(
         keys=[(repeat, index) for repeat, index, *_ in rows],

@@ -109,10 +109,25 @@ def _exploration(campaign: Campaign) -> list[str]:
     during = "frozen (they measure only what exploring taught)" if not campaign.learn_from_pushes else "learning"
     return ["## Self-exploration before the first push", "",
             "Each learning run first walked without pushes, learning while it disturbed its own steps "
-            f"(`[params.learner.explore]`); during the pushes the learner was {during}.", "",
+            f"(`[params.learner.explore]`); during the measured pushes the learner was {during}.", "",
             "| mode | runs | trials | walked (min, all runs) | falls | falls per run |", "|---|---:|---:|---:|---:|---:|",
             *[f"| {m} | {e.runs} | {e.trials} | {e.walked / 60:.1f} | {e.falls} | {e.falls / e.runs:.1f} |"
               for m, e in campaign.exploration.items()], ""]
+
+
+def _training(campaign: Campaign) -> list[str]:
+    during = "frozen (they measure what training taught)" if not campaign.learn_from_pushes else "learning on"
+    return ["## Training pushes before the measured ones", "",
+            "Each learning run first learned from its training pushes (`[train]`: drawn as the measured ones, "
+            f"from their own seeds and trials); during the measured pushes the learner was {during}.", "",
+            "| mode | runs | training pushes | invalid | falls | fall rate, first quarter | last quarter |",
+            "|---|---:|---:|---:|---:|---:|---:|",
+            *[f"| {m} | {t.runs} | {t.pushes} | {t.invalid} | {t.falls} | {_rate(*t.first_quarter)} | "
+              f"{_rate(*t.last_quarter)} |" for m, t in campaign.training.items()], ""]
+
+
+def _rate(falls: int, pushes: int) -> str:
+    return f"{falls / pushes:.1%} ({falls} of {pushes})" if pushes else "n/a"
 
 
 def document(campaign: Campaign, db_name: str, summary: dict[str, dict], paired: dict[tuple[str, str], PairedFalls],
@@ -123,6 +138,8 @@ def document(campaign: Campaign, db_name: str, summary: dict[str, dict], paired:
     lines = _header(campaign, db_name, summary)
     if campaign.exploration:
         lines += _exploration(campaign)
+    if campaign.training:
+        lines += _training(campaign)
     lines += _fall_probability(summary)
     if paired:
         lines += _paired(paired)
