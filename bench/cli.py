@@ -22,6 +22,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "learning": ("bench.learning", "learning-service query latency while idle / updating"),
     "push_sweep": ("bench.push_sweep", "push-recovery survival rate per impulse from behind (in-process stack)"),
     "walk_check": ("bench.walk_check", "walking acceptance: survival in place (60 s x 10 seeds), forward step-size error"),
+    "ablation": ("bench.ablation", "a saved learner frozen, with all or some of its outputs, against analytic per part of the step"),
     "learn-probe": ("bench.learn_probe", "Fig. 6: learned_only from scratch, falls over repeated pushes per seed"),
     "replay": ("bench.replay", "recordings: their cost to a trial, read-back and GIF / MP4 render speed"),
     "mode_switch": ("bench.mode_switch", "a walk command switched on a walking robot: where it goes (in-process stack)"),
@@ -42,6 +43,8 @@ def main(args: argparse.Namespace) -> int:
 
     from orchestrator.provenance import code_version, environment
 
+    made_with = {"code_version": code_version(), "environment": environment()}  # before the run: a long one
+    # may outlive a checkout of other code
     result = importlib.import_module(args._bench_module).run(args)
-    print_result({**result, "code_version": code_version(), "environment": environment()}, args.json)
+    print_result({**result, **made_with}, args.json)
     return 0
