@@ -37,7 +37,7 @@ import numpy as np
 
 from interfaces import Push
 from interfaces.robot import CONTROL_DT
-from orchestrator.arguments import UsageError, non_negative_int, positive_float, positive_int
+from orchestrator.arguments import UsageError, comma_separated, impulse, non_negative_int, positive_float, positive_int
 from orchestrator.params import StackParams, add_params_argument, campaign_params, params_from_args, to_builtins
 from orchestrator.report.stats import paired_falls, step_fraction
 from services.learning.learner import DIMENSIONS, LearnerParams
@@ -56,7 +56,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--variants", default=None,
                         help="comma-separated: 'analytic', 'all', or outputs joined by '+' (e.g. sagittal+timing);"
                              " default: analytic, all, and all but each output")
-    parser.add_argument("--impulses", default="4,4.6,5.2", help="comma-separated impulses, N s (default %(default)s)")
+    parser.add_argument("--impulses", type=comma_separated(impulse), default="4,4.6,5.2", help="comma-separated impulses, N s (default %(default)s)")
     parser.add_argument("--pushes", type=positive_int, default=20, help="pushes per impulse and part of the step")
     parser.add_argument("--parts", type=positive_int, default=4, help="equal parts of the step the pushes target")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="seed of the trials and target phases")
@@ -226,12 +226,9 @@ def _count(fell: dict, where) -> list[int]:
 
 
 def run(args: argparse.Namespace) -> dict:
-    impulses = [float(v) for v in str(args.impulses).split(",") if v.strip()]
-    if not impulses:
-        raise UsageError("--impulses: no impulse given")
     params = params_from_args(args, campaign_params(args.campaign))
     variants = [v.strip() for v in args.variants.split(",") if v.strip()] if args.variants else None
-    return ablation(args.models, params, variants, impulses, args.pushes, args.parts, args.seed, args.startup,
+    return ablation(args.models, params, variants, args.impulses, args.pushes, args.parts, args.seed, args.startup,
                     args.after, args.workers)
 
 

@@ -34,7 +34,7 @@ from multiprocessing import Pool
 import numpy as np
 
 from orchestrator import gait_metrics
-from orchestrator.arguments import non_negative_int, positive_float, positive_int
+from orchestrator.arguments import comma_separated, impulse, non_negative_int, positive_float, positive_int
 from orchestrator.params import StackParams, add_params_argument, params_from_args, to_builtins
 from orchestrator.trial import PushSpec
 
@@ -42,7 +42,7 @@ from orchestrator.trial import PushSpec
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", default="analytic", choices=["open_loop", "analytic", "learned", "learned_only"],
                         help="controller mode")
-    parser.add_argument("--impulses", default="0.5,1,1.5,2,2.5,3,3.5,4,5",
+    parser.add_argument("--impulses", type=comma_separated(impulse), default="0.5,1,1.5,2,2.5,3,3.5,4,5",
                         help="comma-separated impulses, N s (default %(default)s)")
     parser.add_argument("--pushes-per-impulse", type=positive_int, default=20, help="pushes (trials) per impulse")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="first episode seed / push-time seed")
@@ -121,8 +121,7 @@ def step_time_bins(results: list[dict]) -> dict[str, list[int]]:
 
 
 def run(args: argparse.Namespace) -> dict:
-    impulses = [float(v) for v in str(args.impulses).split(",") if v.strip()]
-    return sweep(args.mode, impulses, args.pushes_per_impulse, args.seed, args.duration_after,
+    return sweep(args.mode, args.impulses, args.pushes_per_impulse, args.seed, args.duration_after,
                  args.push_from, params_from_args(args), args.step_x, args.workers)
 
 

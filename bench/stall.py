@@ -30,7 +30,7 @@ import numpy as np
 
 from interfaces import PreviewedTargets
 from interfaces.robot import CONTROL_DT
-from orchestrator.arguments import positive_float, positive_int
+from orchestrator.arguments import comma_separated, positive_float, positive_int
 from orchestrator.params import StackParams, add_params_argument, params_from_args, to_builtins
 
 POLICIES = ("hold", "preview")
@@ -39,7 +39,7 @@ JITTER_S = 0.5  # s of seeded jitter on the time between stalls
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", default="analytic", help="controller mode (default %(default)s)")
-    parser.add_argument("--stalls", default="5,10,15,20,30", help="stall lengths, ticks (default %(default)s)")
+    parser.add_argument("--stalls", type=comma_separated(positive_int), default="5,10,15,20,30", help="stall lengths, ticks (default %(default)s)")
     parser.add_argument("--seeds", type=positive_int, default=4, help="seeds 0..N-1 (default %(default)s)")
     parser.add_argument("--duration", type=positive_float, default=40.0, help="episode length, s (default %(default)s)")
     parser.add_argument("--every", type=positive_float, default=2.0, help="s between stalls (default %(default)s)")
@@ -120,5 +120,4 @@ def check(mode: str, lengths: list[int], seeds: int, duration: float, every: flo
 
 
 def run(args: argparse.Namespace) -> dict:
-    lengths = [int(v) for v in str(args.stalls).split(",") if v.strip()]
-    return check(args.mode, lengths, args.seeds, args.duration, args.every, params_from_args(args), args.workers)
+    return check(args.mode, args.stalls, args.seeds, args.duration, args.every, params_from_args(args), args.workers)

@@ -30,14 +30,14 @@ from multiprocessing import Pool
 import numpy as np
 
 from orchestrator import gait_metrics
-from orchestrator.arguments import positive_float, positive_int
+from orchestrator.arguments import comma_separated, finite_float, positive_float, positive_int
 from orchestrator.params import StackParams, add_params_argument, params_from_args, to_builtins
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modes", default="analytic", help="comma-separated modes (default %(default)s)")
     parser.add_argument("--seeds", type=positive_int, default=10, help="in-place seeds 0..N-1")
     parser.add_argument("--duration", type=positive_float, default=60.0, help="in-place episode length, s")
-    parser.add_argument("--step-sizes", default="0.03,0.06", help="forward step sizes, m ('' = none)")
+    parser.add_argument("--step-sizes", type=comma_separated(finite_float, allow_empty=True), default="0.03,0.06", help="forward step sizes, m ('' = none)")
     parser.add_argument("--forward-seeds", type=int, default=3, help="seeds of the forward-walking trials")
     parser.add_argument("--forward-duration", type=positive_float, default=20.0,
                         help="plant time of a forward trial, s")
@@ -102,8 +102,7 @@ def check(modes: list[str], seeds: int = 10, duration: float = 60.0, step_sizes:
 
 def run(args: argparse.Namespace) -> dict:
     modes = [m.strip() for m in str(args.modes).split(",") if m.strip()]
-    sizes = [float(v) for v in str(args.step_sizes).split(",") if v.strip()]
-    return check(modes, args.seeds, args.duration, sizes, args.forward_seeds, args.forward_duration,
+    return check(modes, args.seeds, args.duration, args.step_sizes, args.forward_seeds, args.forward_duration,
                  params_from_args(args), args.workers, args.learn)
 
 

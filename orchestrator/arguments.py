@@ -40,3 +40,24 @@ def positive_int(text: str) -> int:
 def non_negative_int(text: str) -> int:
     """argparse type of a seed (numpy refuses negative ones): a whole number >= 0."""
     return _number(text, int, lambda v: v >= 0, "a whole number >= 0")
+
+
+def finite_float(text: str) -> float:
+    """argparse type of a signed quantity (a step size, m): a finite number."""
+    return _number(text, float, math.isfinite, "a finite number")
+
+
+def impulse(text: str) -> float:
+    """argparse type of a push impulse, N s: a number in [0, 100] (the Push message's range)."""
+    return _number(text, float, lambda v: 0.0 <= v <= 100.0, "an impulse in [0, 100] N s")
+
+
+def comma_separated(item, allow_empty: bool = False):
+    """argparse type of a comma-separated list whose values each pass the argparse type ``item``; at least one
+    value unless ``allow_empty``."""
+    def parse(text: str) -> list:
+        values = [item(v.strip()) for v in text.split(",") if v.strip()]
+        if not values and not allow_empty:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected at least one comma-separated value")
+        return values
+    return parse

@@ -29,6 +29,13 @@ def biped(*argv: str, cwd: Path = REPO, env: dict | None = None) -> subprocess.C
     (["trial", "--seed", "-1"], "biped trial: argument --seed: '-1': expected a whole number >= 0"),
     (["campaign", "run", "campaigns/quick.toml", "--workers", "0"],
      "biped campaign run: argument --workers: '0': expected a whole number > 0"),
+    (["bench", "ablation", "--models", "x", "--impulses", "4,a"],
+     "biped bench ablation: argument --impulses: 'a': expected an impulse in [0, 100] N s"),
+    (["bench", "push_sweep", "--impulses", ","],
+     "biped bench push_sweep: argument --impulses: ',': expected at least one comma-separated value"),
+    (["bench", "stall", "--stalls", "5,0"], "biped bench stall: argument --stalls: '0': expected a whole number > 0"),
+    (["bench", "walk_check", "--step-sizes", "0.03,x"],
+     "biped bench walk_check: argument --step-sizes: 'x': expected a finite number"),
     (["demo", "--bogus"], "biped demo: unrecognized arguments: --bogus"),
     (["bench", "lwpr", "--bogus"], "biped bench lwpr: unrecognized arguments: --bogus"),
 ])
