@@ -22,6 +22,22 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def wait_until(condition, timeout: float, every: float = 0.05):
+    """``condition()``'s first truthy value within ``timeout`` s, polled every ``every`` s; else its last value."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if value := condition():
+            return value
+        time.sleep(every)
+    return condition()
+
+
+def seconds_until(condition, timeout: float, every: float = 0.01) -> float | None:
+    """Seconds until ``condition()`` held (a detection time), or None if it did not within ``timeout`` s."""
+    t0 = time.monotonic()
+    return time.monotonic() - t0 if wait_until(condition, timeout, every) else None
+
+
 @pytest.fixture
 def bus(tmp_path: Path):
     """A real router process on a free port; yields its RuntimeConfig (robot 'rt')."""

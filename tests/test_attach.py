@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -12,6 +11,7 @@ import time
 import msgspec
 import pytest
 
+from conftest import free_port
 from interfaces import mode_services
 from orchestrator import campaign as campaign_file
 from orchestrator.campaign_runner import CampaignFailed, survey_attached
@@ -36,12 +36,6 @@ window = 2.0
 settle = 2.0
 jitter = 0.3
 {extra}"""
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def campaign(tmp_path, modes=("open_loop", "analytic"), count=2, extra="", name="attached"):

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import wait_until
 from interfaces import JointTargets, SensorFrame
 from orchestrator.commands.secrets import write_secrets
 from orchestrator.results import DB_NAME
@@ -154,16 +155,6 @@ def plant_of(st: dict) -> dict:
     return st["health"]["plant"]
 
 
-def wait_for(condition, within: float, every: float = 0.5):
-    deadline = time.monotonic() + within
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        time.sleep(every)
-    return condition()
-
-
 def assert_stepping(compose: Compose, seconds: float) -> bool:
     """r0 steps in real time for ``seconds`` with every service alive and handling ticks; whether it stayed
     upright (a fall is reported by the plant: its state, never a silent stop)."""
@@ -227,10 +218,10 @@ def test_a_crashed_plant_is_restarted_and_the_controllers_resume(stack):
     top = run(["docker", "top", cid, "-eo", "pid,args"]).stdout.splitlines()[1:]
     pid = next(int(line.split()[0]) for line in top if "service plant" in line and "docker-init" not in line)
     os.kill(pid, 9)
-    restarted = wait_for(lambda: run(["docker", "inspect", "-f", "{{.RestartCount}}", cid]).stdout.strip() != "0", 30)
+    restarted = wait_until(lambda: run(["docker", "inspect", "-f", "{{.RestartCount}}", cid]).stdout.strip() != "0", 30, every=0.5)
     assert restarted, "the restart policy did not bring the plant back"
     stack.wait_healthy(["plant"], 60)
-    now = wait_for(lambda: (p := plant_of(status(stack)))["uptime"] < before["uptime"] and p["tick"] > 200 and p, 30)
+    now = wait_until(lambda: (p := plant_of(status(stack)))["uptime"] < before["uptime"] and p["tick"] > 200 and p, 30, every=0.5)
     assert now, "the restarted plant does not step"
     assert now["pid"] != before["pid"] or now["uptime"] < before["uptime"]
     assert_walking_again(stack)  # the controllers follow the new plant: its ticks start again, a new episode
@@ -246,23 +237,23 @@ def test_a_controller_cut_off_the_network_is_seen_and_the_stack_recovers(stack):
     session = zenoh.open(config.zenoh_config("client"))
     live = Liveliness(session, "r0")
     try:
-        assert wait_for(lambda: set(SERVICES) <= live.alive, 5)
+        assert wait_until(lambda: set(SERVICES) <= live.alive, 5, every=0.5)
         network = f"{stack.project}_default"
         cid = stack.container("analytic")
         run(["docker", "network", "disconnect", network, cid])
         try:
-            seen = wait_for(lambda: "analytic" in live.vanished, 5.0, every=0.1)
+            seen = wait_until(lambda: "analytic" in live.vanished, 5.0, every=0.1)
             assert seen, "the cut-off analytic service was not seen gone"
             time.sleep(max(0.0, 3.0 - 1.0))
         finally:
             run(["docker", "network", "connect", network, cid])
-        back = wait_for(lambda: "analytic" in live.alive, 60.0)
+        back = wait_until(lambda: "analytic" in live.alive, 60.0, every=0.5)
         assert back, "analytic did not come back after the network returned"
     finally:
         live.close()
         session.close()
     # walking again, or a fall that the plant reports: never silently stuck
-    st = wait_for(lambda: (s := status(stack)) and not s["stalled"] and s, 30)
+    st = wait_until(lambda: (s := status(stack)) and not s["stalled"] and s, 30, every=0.5)
     assert st, "a service stays stalled after the network came back"
     assert_walking_again(stack)
 

@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from conftest import seconds_until, wait_until
 from interfaces import GroundTruth, decode, keys, mode_services
 from orchestrator.link import Liveliness
 from orchestrator.stack import LocalStack, endpoint_reachable, proc_state, process_exited, stop_pid_file
@@ -73,16 +74,6 @@ def kill_all(pids) -> None:
             os.kill(pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
-
-
-def wait_for(predicate, timeout: float, step: float = 0.01) -> float | None:
-    """Seconds until ``predicate()`` held, or None after ``timeout`` s."""
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        if predicate():
-            return time.monotonic() - t0
-        time.sleep(step)
-    return None
 
 
 class Endpoint(str):
@@ -148,13 +139,13 @@ def test_kill9_of_the_learning_worker_withdraws_the_learning_service_within_2s(s
     session = zenoh.open(stack.config.zenoh_config("client"))
     live = Liveliness(session, stack.config.robot)
     try:
-        assert wait_for(lambda: "learning" in live.alive, 5.0) is not None
+        assert wait_until(lambda: "learning" in live.alive, 5.0)
         t0 = time.monotonic()
         os.kill(workers[0], signal.SIGKILL)
-        gone = wait_for(lambda: live.lost == "learning", 5.0)
+        gone = seconds_until(lambda: live.lost == "learning", 5.0)
         print(f"\nlearning worker kill -9 -> learning liveliness gone after {gone} s")
         assert gone is not None and gone <= DETECT_S, gone
-        assert wait_for(lambda: learning.poll() is not None, 3.0) is not None
+        assert wait_until(lambda: learning.poll() is not None, 3.0)
         assert learning.returncode == 1
         failure = stack.failure(live.lost)
         print(f"stack.failure: {failure}  ({time.monotonic() - t0:.2f} s after the kill)")
@@ -178,17 +169,17 @@ def test_a_dead_or_stopped_service_is_named_within_2s(stack_of, sig, expect):
     session = zenoh.open(stack.config.zenoh_config("client"))
     live = Liveliness(session, stack.config.robot)
     try:
-        assert wait_for(lambda: live.alive == set(stack.services), 5.0) is not None
+        assert wait_until(lambda: live.alive == set(stack.services), 5.0)
         assert stack.failure(live.lost) is None
         pid = stack.processes["motion"].pid
         os.kill(pid, sig)
-        seen = wait_for(lambda: stack.failure(live.lost) is not None, 5.0)
+        seen = seconds_until(lambda: stack.failure(live.lost) is not None, 5.0)
         message = stack.failure(live.lost)
         print(f"\n{sig.name} of motion -> seen after {seen} s: {message}")
         assert seen is not None and seen <= DETECT_S
         assert message.startswith(f"service motion of {stack.config.robot} ") and expect.format(pid=pid) in message
         if sig == signal.SIGSTOP:  # the lease alone also drops a frozen process within 2 s
-            lease = wait_for(lambda: live.lost == "motion", 5.0)
+            lease = seconds_until(lambda: live.lost == "motion", 5.0)
             print(f"SIGSTOP of motion -> liveliness lost after {seen + (lease or 0):.2f} s (lease 1 s)")
             assert lease is not None and seen + lease <= DETECT_S + 0.5
     finally:
@@ -218,19 +209,19 @@ def wait_trial_stack(proc: subprocess.Popen, endpoint: str, names=("motion", "pl
                     found[name] = c
         return set(found) == {*names, "router"}
 
-    assert wait_for(up, timeout, 0.1) is not None and proc.poll() is None, found
-    assert wait_for(lambda: endpoint_reachable(endpoint), timeout, 0.1) is not None, f"no router on {endpoint}"
+    assert wait_until(up, timeout, 0.1) and proc.poll() is None, found
+    assert wait_until(lambda: endpoint_reachable(endpoint), timeout, 0.1), f"no router on {endpoint}"
     config = RuntimeConfig(endpoints=(endpoint,), robot=f"trial{proc.pid}")
     episodes: list[int] = []
     session = zenoh.open(config.zenoh_config("client"))
     try:
         sub = session.declare_subscriber(keys.truth(config.robot), lambda s: episodes.append(
             decode(s.payload.to_bytes(), GroundTruth).episode))
-        recording = wait_for(lambda: any(e >= 1 for e in episodes) or proc.poll() is not None, timeout, 0.05)
+        recording = wait_until(lambda: any(e >= 1 for e in episodes) or proc.poll() is not None, timeout, 0.05)
         sub.undeclare()
     finally:
         session.close()
-    assert recording is not None and proc.poll() is None, f"the trial does not record (episodes seen {set(episodes)})"
+    assert recording and proc.poll() is None, f"the trial does not record (episodes seen {set(episodes)})"
     return found
 
 
@@ -247,7 +238,7 @@ def test_biped_trial_with_a_killed_service_exits_with_one_line_naming_it(endpoin
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
     assert f"service motion of trial{proc.pid} died (pid {pids['motion']}, exit -9)" in err
     assert took < DETECT_S + 4.0  # detection + stopping the rest (SIGTERM, at most 3 s)
-    assert wait_for(lambda: not on_endpoint(endpoint), 5.0) is not None
+    assert wait_until(lambda: not on_endpoint(endpoint), 5.0)
 
 
 # ------------------------------------------------------------------ 3: stacks die with the orchestrator
@@ -279,10 +270,10 @@ def test_kill9_of_the_orchestrator_kills_its_stack(tmp_path, endpoint):
     assert all(running(p) for p in pids.values())
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=5)
-    gone = wait_for(lambda: not any(running(p) for p in pids.values()), 10.0, 0.05)
+    gone = seconds_until(lambda: not any(running(p) for p in pids.values()), 10.0, 0.05)
     print(f"\norchestrator kill -9 -> its {len(pids)} processes gone after {gone} s")
     assert gone is not None, {n: proc_state(p) for n, p in pids.items()}
-    assert wait_for(lambda: not on_endpoint(endpoint), 3.0) is not None, [cmdline(p) for p in on_endpoint(endpoint)]
+    assert wait_until(lambda: not on_endpoint(endpoint), 3.0), [cmdline(p) for p in on_endpoint(endpoint)]
 
 
 def test_kill9_of_biped_trial_kills_its_stack(endpoint):
@@ -291,9 +282,9 @@ def test_kill9_of_biped_trial_kills_its_stack(endpoint):
     pids = wait_trial_stack(proc, endpoint)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=5)
-    gone = wait_for(lambda: not any(running(p) for p in pids.values()), 10.0, 0.05)
+    gone = seconds_until(lambda: not any(running(p) for p in pids.values()), 10.0, 0.05)
     print(f"\nbiped trial kill -9 -> router and services gone after {gone} s")
-    assert gone is not None and wait_for(lambda: not on_endpoint(endpoint), 3.0) is not None
+    assert gone is not None and wait_until(lambda: not on_endpoint(endpoint), 3.0)
 
 
 def test_biped_up_stack_outlives_the_command(tmp_path, endpoint):
@@ -306,7 +297,7 @@ def test_biped_up_stack_outlives_the_command(tmp_path, endpoint):
     assert all(running(p) for p in pids)
     down = subprocess.run([sys.executable, "-m", "orchestrator.cli", "down"], env=env, capture_output=True,
                           text=True, timeout=30)
-    assert down.returncode == 0 and wait_for(lambda: not any(running(p) for p in pids), 5.0) is not None
+    assert down.returncode == 0 and wait_until(lambda: not any(running(p) for p in pids), 5.0)
 
 
 LEADER_GONE_PORT_HELD = """
@@ -374,8 +365,8 @@ def push_rows(out: Path) -> list[tuple]:
 
 
 def wait_pushes(out: Path, n: int, proc: subprocess.Popen, timeout: float) -> None:
-    ok = wait_for(lambda: len(push_rows(out)) >= n or proc.poll() is not None, timeout, 0.2)
-    assert ok is not None and proc.poll() is None, "campaign made no progress"
+    ok = wait_until(lambda: len(push_rows(out)) >= n or proc.poll() is not None, timeout, 0.2)
+    assert ok and proc.poll() is None, "campaign made no progress"
 
 
 def test_router_killed_under_a_2_worker_campaign_recovers(tiny_campaign, endpoint):
@@ -396,7 +387,7 @@ def test_router_killed_under_a_2_worker_campaign_recovers(tiny_campaign, endpoin
     assert 1 <= len(invalid) <= 2 and all(f"router {endpoint} died (pid {router}, exit -9)" in r[2]
                                           for r in invalid), got
     assert re.search(r"router \S+ died \(pid \d+, exit -9\); restarting it", text), text[-3000:]
-    assert wait_for(lambda: not on_endpoint(endpoint), 5.0) is not None, [cmdline(p) for p in on_endpoint(endpoint)]
+    assert wait_until(lambda: not on_endpoint(endpoint), 5.0), [cmdline(p) for p in on_endpoint(endpoint)]
 
 
 def test_kill9_of_a_service_in_a_campaign_is_named_within_2s_and_the_rest_measured(tiny_campaign, endpoint):
@@ -414,7 +405,7 @@ def test_kill9_of_a_service_in_a_campaign_is_named_within_2s_and_the_rest_measur
                                              r"([0-9.]+) s after the last event", text)]
     print(f"\nkill -9 of motion in a campaign: detected {detected} s after the last event")
     assert len(detected) == 1 and detected[0] <= DETECT_S, text[-3000:]
-    assert wait_for(lambda: not on_endpoint(endpoint), 5.0) is not None
+    assert wait_until(lambda: not on_endpoint(endpoint), 5.0)
 
 
 # ------------------------------------------------------------------ the chaos bench, smallest setting (~20 s)

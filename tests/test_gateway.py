@@ -20,6 +20,7 @@ import time
 import msgpack
 import pytest
 
+from conftest import wait_until
 from interfaces import SafetyEvent, decode, encode, keys
 from interfaces.experiment import Reset
 from model.robot import joint_limits
@@ -130,15 +131,6 @@ def gateway(bus):
         robot.sock.close()
 
 
-def wait_for(condition, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.05)
-    return True
-
-
 def start_controllers(spawn, admin, config) -> dict:
     """The analytic mode's controllers as processes, alive."""
     procs = {name: spawn("-m", "orchestrator.cli", "service", name) for name in ("estimation", "analytic", "motion")}
@@ -178,15 +170,15 @@ def test_a_fake_robot_drives_a_stack_and_nobody_else_can(gateway):
         except BlockingIOError:
             pass
     key = f"udp {intruder.address}"
-    assert wait_for(lambda: admin.health(config.robot, "plant").rejected.get(key, {}).get("foreign_source", 0)
-                    >= 20 + 1000, timeout=20)
+    assert wait_until(lambda: admin.health(config.robot, "plant").rejected.get(key, {}).get("foreign_source", 0)
+                      >= 20 + 1000, timeout=20)
     robot.stream(0.5)
     health = admin.health(config.robot, "plant")
     assert 1000 < health.rejected[key]["foreign_source"] <= 50_020 and health.info["robot"] == robot.address
     garbage = b"\x93\x01garbage"
     for _ in range(10):
         robot.sock.sendto(garbage, robot.gateway)
-    assert wait_for(lambda: admin.health(config.robot, "plant").decode_errors.get(f"udp {robot.address}") == 10), \
+    assert wait_until(lambda: admin.health(config.robot, "plant").decode_errors.get(f"udp {robot.address}") == 10, 10.0), \
         admin.health(config.robot, "plant").decode_errors
     intruder.sock.close()
 
@@ -202,7 +194,7 @@ def test_watchdogs_hold_the_robot_and_only_a_reset_lets_it_walk_again(gateway):
     robot.stream(2.0, send=False)
     holds = robot.since(silent, HOLD)
     assert holds and holds[0][2]["reason"] == "link_lost" and holds[0][0] - silent < 0.5
-    assert wait_for(lambda: [e.kind for e in events] == ["link_lost"])
+    assert wait_until(lambda: [e.kind for e in events] == ["link_lost"], 10.0)
     assert admin.health(config.robot, "plant").info["state"] == "holding: link_lost"
 
     back = time.monotonic()  # the link is back, mid-step: Holds, no targets
@@ -222,7 +214,7 @@ def test_watchdogs_hold_the_robot_and_only_a_reset_lets_it_walk_again(gateway):
     robot.stream(1.0)
     holds = robot.since(killed, HOLD)
     assert holds and holds[0][2]["reason"] == "command_timeout" and holds[0][0] - killed < 0.5
-    assert wait_for(lambda: [e.kind for e in events] == ["link_lost", "command_timeout"])
+    assert wait_until(lambda: [e.kind for e in events] == ["link_lost", "command_timeout"], 10.0)
     trips = admin.health(config.robot, "plant").info["watchdog_trips"]
     assert trips == "command_timeout 1, link_lost 1"
 
@@ -250,7 +242,7 @@ def test_out_of_limit_targets_are_clamped_and_non_finite_ones_never_reach_the_ro
     assert health.rejected[keys.joint_targets(config.robot)] == {"range:$.positions[0]": 2}
     assert health.info["clamped"] == "1" and health.info["rate_limited"] == "0"
     # one target, then silence while the frames go on: a dead controller
-    assert wait_for(lambda: [e.kind for e in events] == ["command_timeout"])
+    assert wait_until(lambda: [e.kind for e in events] == ["command_timeout"], 10.0)
 
 
 def test_the_gateway_refuses_bad_settings_with_one_line(tmp_path):

@@ -10,7 +10,6 @@ import dataclasses
 import json
 import os
 import queue
-import socket
 import stat
 import subprocess
 import sys
@@ -20,6 +19,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from conftest import free_port, wait_until
 from interfaces import GroundTruth, PushApplied, Reset, decode, encode, keys, mode_services
 from orchestrator.link import RobotLink
 from orchestrator.stack import BusClient
@@ -29,21 +29,6 @@ from services.runtime.config import RuntimeConfig
 ROBOT = "r0"
 REPO = Path(__file__).resolve().parents[1]
 NO_SECURITY = {"BIPED_ZENOH_CREDENTIALS": "", "BIPED_ZENOH_USER": "", "BIPED_ZENOH_PASSWORD": ""}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for(predicate, timeout: float, period: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(period)
-    return predicate()
 
 
 # --- config building (no bus) --------------------------------------------------------
@@ -147,7 +132,7 @@ class Inbox:
 
 def arrives(sender: zenoh.Session, key: str, inbox: Inbox, payload: bytes, timeout: float = 5.0) -> bool:
     """Put ``payload`` until it arrives in ``inbox`` (a subscription takes a moment to reach the router)."""
-    return wait_for(lambda: sender.put(key, payload) or payload in inbox.seen, timeout, period=0.1)
+    return wait_until(lambda: sender.put(key, payload) or payload in inbox.seen, timeout, every=0.1)
 
 
 def forbidden_put_is_dropped(open_as, sender: str, key: str, receiver: str, allowed: str) -> None:
@@ -224,13 +209,13 @@ def test_only_the_plant_role_declares_the_plants_liveliness_and_health(secure_bu
     fake_token = impostor.liveliness().declare_token(keys.alive(ROBOT, "plant"))
     fake_health = impostor.declare_queryable(keys.health(ROBOT, "plant"), lambda q: q.reply(q.key_expr, b"fake"))
     own_token = impostor.liveliness().declare_token(keys.alive(ROBOT, "motion"))
-    assert wait_for(lambda: "motion" in admin.alive(ROBOT), 5.0), "motion's own token is not seen"
+    assert wait_until(lambda: "motion" in admin.alive(ROBOT), 5.0), "motion's own token is not seen"
     assert "plant" not in admin.alive(ROBOT)
     assert [r.ok for r in admin.session.get(keys.health(ROBOT, "plant"), timeout=1.0) if r.ok] == []
     plant = open_as("plant")
     token = plant.liveliness().declare_token(keys.alive(ROBOT, "plant"))
     health = plant.declare_queryable(keys.health(ROBOT, "plant"), lambda q: q.reply(q.key_expr, b"real"))
-    assert wait_for(lambda: "plant" in admin.alive(ROBOT), 5.0)
+    assert wait_until(lambda: "plant" in admin.alive(ROBOT), 5.0)
     answers = [r.ok.payload.to_bytes() for r in admin.session.get(keys.health(ROBOT, "plant"), timeout=1.0) if r.ok]
     assert answers == [b"real"]
     for handle in (fake_token, fake_health, own_token, token, health):
@@ -248,7 +233,7 @@ def test_the_plant_sees_resets_only_from_the_orchestrator(secure_bus):
     def reset(session: zenoh.Session, seed: int) -> None:
         session.put(keys.reset(ROBOT), encode(Reset(tick=0, t=0.0, seed=seed)))
 
-    assert wait_for(lambda: reset(orchestrator, 1) or not received.empty(), 5.0, period=0.1)
+    assert wait_until(lambda: reset(orchestrator, 1) or not received.empty(), 5.0, every=0.1)
     for i, session in enumerate(others.values()):
         reset(session, 100 + i)
     reset(orchestrator, 2)
