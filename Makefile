@@ -6,6 +6,7 @@ STAMP  := $(VENV)/.installed
 
 IMAGE      ?= biped:local
 BASE_IMAGE ?= biped-base:bookworm
+DOCKER_BUILD_FLAGS ?=  # more `docker build` options (the tests: --cpu-shares=2)
 
 .PHONY: demo test venv clean docker-base docker-wheels docker-image
 
@@ -32,7 +33,7 @@ docker-wheels: $(STAMP)
 	$(BIN)/pip wheel --quiet -c constraints.txt --wheel-dir docker/wheels . "setuptools>=77" wheel && rm -rf docker/wheels/biped-*.whl build
 
 docker-image: docker-base docker-wheels
-	docker build --quiet -f docker/Dockerfile --build-arg BASE_IMAGE=$(BASE_IMAGE) \
+	docker build --quiet $(DOCKER_BUILD_FLAGS) -f docker/Dockerfile --build-arg BASE_IMAGE=$(BASE_IMAGE) \
 		--build-arg BIPED_CODE_VERSION=$$(git describe --always --dirty 2>/dev/null || echo unknown) -t $(IMAGE) .
 
 clean:

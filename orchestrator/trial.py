@@ -214,6 +214,7 @@ def run_trial(mode: str = "open_loop", duration: float = 20.0, step_size: float 
         result.update(code_version=version, environment=env, params=tree)
         if recording is not None:
             result["recording"] = str(record)
+            result["recording_frames"] = recording.bus.recorder.ticks  # robot frames drawn (one per tick heard)
             if not drained:  # said, not hidden: the file ends before the trial did
                 result["recording_ends_at_tick"] = recording.bus.last_tick
         return result

@@ -1,4 +1,5 @@
-"""Shared fixtures: a private router on a free 127.0.0.1 port, real service processes."""
+"""Shared fixtures: a private router on a free 127.0.0.1 port, real service processes; the Docker tests'
+service image, built in the background while the other tests run."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import os
 import socket
 import subprocess
 import sys
+import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -20,6 +23,66 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCKER_TESTS = "test_docker.py"  # they need the service image, and run last
+SERVICE_IMAGE = "biped:test"
+
+
+class ImageBuild:
+    """``make docker-image`` (the service image from local parts, minutes on a fresh machine) started in the
+    background when the session collects the Docker tests, so that it runs while the others do: at nice 19,
+    its build containers at the lowest CPU weight, so that the tests that run meanwhile keep the CPU."""
+
+    def __init__(self, image: str) -> None:
+        self.log = Path(tempfile.mkstemp(prefix="biped-image-", suffix=".log")[1])
+        self.started, self.took = time.monotonic(), None
+        with open(self.log, "wb") as log:
+            self.proc = subprocess.Popen(["nice", "-n", "19", "make", "-s", "-C", str(ROOT), "docker-image",
+                                          f"IMAGE={image}", "DOCKER_BUILD_FLAGS=--cpu-shares=2"],
+                                         stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        threading.Thread(target=self._time, name="image-build", daemon=True).start()
+
+    def _time(self) -> None:
+        self.proc.wait()
+        self.took = time.monotonic() - self.started
+
+    def wait(self, timeout: float) -> float:
+        """Seconds the build took; AssertionError with the end of its log if it failed or outlasted ``timeout``."""
+        try:
+            self.proc.wait(timeout=max(0.0, self.started + timeout - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            self.stop()
+            raise AssertionError(f"make docker-image did not finish within {timeout:.0f} s: "
+                                 f"{self.log.read_text()[-2000:]}") from None
+        assert self.proc.returncode == 0, f"make docker-image failed: {self.log.read_text()[-3000:]}"
+        while self.took is None:  # the timing thread is a moment behind the exit
+            time.sleep(0.01)
+        return self.took
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, 9)
+            self.proc.wait()
+
+
+IMAGE_BUILD = pytest.StashKey[ImageBuild]()
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """The Docker tests go last, in file order, and their image starts building now."""
+    docker = [i for i in items if i.path.name == DOCKER_TESTS]
+    if not docker:
+        return
+    items[:] = [i for i in items if i.path.name != DOCKER_TESTS] + docker
+    if not config.option.collectonly and any(i.get_closest_marker("skip") is None for i in docker):
+        config.stash[IMAGE_BUILD] = ImageBuild(SERVICE_IMAGE)
+
+
+def pytest_unconfigure(config) -> None:
+    if (build := config.stash.get(IMAGE_BUILD, None)) is not None:
+        build.stop()
 
 
 def wait_until(condition, timeout: float, every: float = 0.05):

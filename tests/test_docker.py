@@ -4,7 +4,8 @@ from the host, a plant crash, a network cut, two stacks under one campaign, the 
 Needs a Docker Engine and docker-compose (v1 or v2); where none runs, every test here skips saying so. The
 image comes from `make docker-image` (a debootstrap base + the wheels of this venv: no registry needed); the
 router is the project image running `biped router` (docker/compose.local-router.yml), as eclipse/zenoh cannot
-be pulled here. The tests share one compose project (robot r0) and run in file order; each leaves it walking.
+be pulled here; conftest starts building it when the session begins and runs these tests last. The tests share
+one compose project (robot r0) and run in file order; each leaves it walking.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import wait_until
+from conftest import IMAGE_BUILD, SERVICE_IMAGE, wait_until
 from interfaces import JointTargets, SensorFrame
 from orchestrator.commands.secrets import write_secrets
 from orchestrator.results import DB_NAME
@@ -29,7 +30,7 @@ from plant.gateway.protocol import pack, unpack
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[1]
-IMAGE = "biped:test"
+IMAGE = SERVICE_IMAGE
 SERVICES = ("plant", "estimation", "analytic", "learning", "motion")
 HEALTHY_WITHIN_S = 180.0
 
@@ -110,12 +111,12 @@ class Compose:
 
 
 @pytest.fixture(scope="module")
-def image() -> str:
-    """The service image from local parts (`make docker-image`); its cold build time is printed."""
-    started = time.monotonic()
-    run(["make", "-s", "-C", str(ROOT), "docker-image", f"IMAGE={IMAGE}"], timeout=1200)
+def image(request) -> str:
+    """The service image from local parts (`make docker-image`, started by conftest when the session
+    began); its cold build time is printed."""
+    took = request.config.stash[IMAGE_BUILD].wait(timeout=1200)
     size = int(run(["docker", "image", "inspect", "-f", "{{.Size}}", IMAGE]).stdout.strip())
-    print(f"\nimage {IMAGE}: {size / 1e6:.0f} MB, built in {time.monotonic() - started:.0f} s")
+    print(f"\nimage {IMAGE}: {size / 1e6:.0f} MB, built in {took:.0f} s (in the background, at nice 19)")
     return IMAGE
 
 

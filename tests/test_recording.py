@@ -59,7 +59,7 @@ def test_a_trial_recording_holds_the_robot_its_footsteps_the_push_and_the_time_s
     ticks, times, centres, quats = robot_frames(entities)
     span = times[-1] - times[0]
     assert 2.9 <= span <= 3.05, span  # the whole trial, ticks of 10 ms
-    assert len(ticks) >= 295 and np.all(np.diff(ticks) >= 1)
+    assert len(ticks) >= 295 and np.all(np.diff(ticks) >= 1) and recorded["recording_frames"] == len(ticks)
     assert centres.shape[1:] == (16, 3) and np.isfinite(centres).all()
     np.testing.assert_allclose(np.linalg.norm(quats, axis=2), 1.0, atol=1e-5)
     # the robot stands on the floor: its lowest box corner is within a few mm of z = 0 at the start
@@ -75,6 +75,37 @@ def test_a_trial_recording_holds_the_robot_its_footsteps_the_push_and_the_time_s
     info = entities["info"].static["TextDocument:text"][0]
     assert f"**code_version**: {recorded['code_version']}" in info and "**mode**: learned" in info
     assert f"**environment**: {environment_label(recorded['environment'])}" in info
+
+
+def test_a_recorder_draws_every_tick_however_far_one_type_trails_the_other(tmp_path):
+    """A loaded machine can run one subscription's callbacks seconds behind another's: here every GroundTruth
+    of 600 ticks comes before the first SensorFrame. Every tick is drawn; the one whose SensorFrame never
+    came is dropped and counted."""
+    from interfaces import GroundTruth, SensorFrame
+    from orchestrator.recording import close_stream, file_stream
+    from orchestrator.recording.writer import Recorder
+
+    def truth(k: int) -> GroundTruth:
+        return GroundTruth(tick=k, t=0.01 * k, com=[0.0, 0.0, 0.3], com_vel=[0.0, 0.0, 0.0], trunk_pos=[0.0, 0.0, 0.35],
+                           trunk_rpy=[0.0, 0.0, 0.0], left_foot=[0.0, 0.055, 0.04], right_foot=[0.0, -0.055, 0.04],
+                           episode=1)
+
+    def sensors(k: int) -> SensorFrame:
+        return SensorFrame(tick=k, t=0.01 * k, episode=1, joint_pos=[0.0] * 12, joint_vel=[0.0] * 12,
+                           imu_quat=[1.0, 0.0, 0.0, 0.0], imu_gyro=[0.0, 0.0, 0.0], imu_acc=[0.0, 0.0, 9.81])
+
+    path, n, lost = tmp_path / "trailing.rrd", 600, 300
+    stream = file_stream(path, recording_id="trailing")
+    recorder = Recorder(stream)
+    for k in range(n):
+        recorder.add(truth(k))
+    for k in range(n):
+        if k != lost:
+            recorder.add(sensors(k))
+    close_stream(stream)
+    assert (recorder.ticks, recorder.unpaired) == (n - 1, 1)
+    ticks, *_ = robot_frames(read_recording(path))
+    assert ticks.tolist() == [k for k in range(n) if k != lost]
 
 
 def test_a_replay_has_the_expected_frames_and_size_and_the_robot_moves(trial_recording, tmp_path):

@@ -1,9 +1,11 @@
 """``Recorder``: bus messages in, a Rerun recording out (entity layout: orchestrator/recording/README.md).
 
-Feed it every message of one robot in any order per type (``add``); it logs each on the ``tick`` (sequence)
-and ``time`` (s of plant time) timelines. The robot's boxes are drawn once both the SensorFrame (measured
-joint angles) and the GroundTruth (trunk pose) of a tick are in. Thread-safe: Zenoh callbacks call it from
-several threads.
+Feed it every message of one robot, each type in (episode, tick) order as one publisher sends it, the types
+in any order (``add``); it logs each on the ``tick`` (sequence) and ``time`` (s of plant time) timelines.
+The robot's boxes are drawn once both the SensorFrame (measured joint angles) and the GroundTruth (trunk
+pose) of a tick are in, however far one type trails the other; a tick whose partner can no longer come (the
+other type has passed it, or more than ``PENDING_MAX`` wait) is dropped and counted (``unpaired``).
+Thread-safe: Zenoh callbacks call it from several threads.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from orchestrator.recording import scene
 TRUNK_RGB, LEFT_RGB, RIGHT_RGB = (125, 140, 165), (214, 96, 77), (67, 147, 195)
 PUSH_RGB = (230, 40, 40)
 PUSH_ARROW_M_PER_NS = 0.1  # drawn length of the push arrow per N s of impulse, m
-PENDING_TICKS = 200  # ticks a SensorFrame or GroundTruth waits for its partner before it is dropped
+PENDING_MAX = 6000  # SensorFrames or GroundTruths (60 s of ticks) kept waiting for their partner at most
 
 
 def link_colours(links: tuple[str, ...]) -> np.ndarray:
@@ -39,8 +41,10 @@ class Recorder:
         self.model = box_model()
         self._colours = link_colours(self.model.links)
         self._lock = threading.Lock()
-        self._joints: dict[int, list[float]] = {}
-        self._truth: dict[int, GroundTruth] = {}
+        self._joints: dict[tuple[int, int], list[float]] = {}  # (episode, tick) -> joint angles, waiting
+        self._truth: dict[tuple[int, int], GroundTruth] = {}  # (episode, tick) -> ground truth, waiting
+        self._sensors_through = self._truth_through = (-1, -1)  # the last (episode, tick) of each type
+        self.unpaired = 0  # SensorFrames and GroundTruths dropped without their partner (no robot frame)
         self._last_truth: GroundTruth | None = None
         self._footprints: list[np.ndarray] = []  # sole outlines where a foot touched down this episode
         self._contacts = (True, True)
@@ -74,12 +78,14 @@ class Recorder:
     # --- per message type -------------------------------------------------------------------------------------
     def _sensor(self, m: SensorFrame) -> None:
         self._new_episode(m.episode, m.tick)
-        self._joints[m.tick] = m.joint_pos
-        self._draw(m.tick)
+        self._joints[m.episode, m.tick] = m.joint_pos
+        self._sensors_through = (m.episode, m.tick)
+        self._draw((m.episode, m.tick))
 
     def _ground_truth(self, g: GroundTruth) -> None:
         self._new_episode(g.episode, g.tick)
-        self._truth[g.tick] = g
+        self._truth[g.episode, g.tick] = g
+        self._truth_through = (g.episode, g.tick)
         self._last_truth = g
         s = self.stream
         self._at(g.tick, g.t)
@@ -102,20 +108,27 @@ class Recorder:
         if self._push_ends is not None and g.tick >= self._push_ends:
             s.log("world/push", rr.Clear(recursive=False))
             self._push_ends = None
-        self._draw(g.tick)
+        self._draw((g.episode, g.tick))
 
-    def _draw(self, tick: int) -> None:
-        joints, g = self._joints.get(tick), self._truth.get(tick)
-        if joints is None or g is None:
-            for pending in (self._joints, self._truth):
-                for old in [k for k in pending if k < tick - PENDING_TICKS]:
-                    del pending[old]
-            return
-        del self._joints[tick], self._truth[tick]
-        centres, quats = self.model.pose(g.trunk_pos, g.trunk_rpy, joints)
-        self._at(tick, g.t)
-        self.stream.log("world/robot", rr.Boxes3D.from_fields(centers=centres, quaternions=quats))
-        self.ticks += 1
+    def _draw(self, key: tuple[int, int]) -> None:
+        """The robot's boxes at ``key`` (episode, tick) once both of its messages are in; then drop what lost its
+        partner."""
+        joints, g = self._joints.get(key), self._truth.get(key)
+        if joints is not None and g is not None:
+            del self._joints[key], self._truth[key]
+            centres, quats = self.model.pose(g.trunk_pos, g.trunk_rpy, joints)
+            self._at(g.tick, g.t)
+            self.stream.log("world/robot", rr.Boxes3D.from_fields(centers=centres, quaternions=quats))
+            self.ticks += 1
+        self._drop_unpaired()
+
+    def _drop_unpaired(self) -> None:
+        """Each type arrives in (episode, tick) order, so a waiting message whose tick the other type has passed
+        will never be paired; nor will the oldest beyond ``PENDING_MAX``. Both dicts are in arrival order."""
+        for pending, other in ((self._joints, self._truth_through), (self._truth, self._sensors_through)):
+            while pending and ((oldest := next(iter(pending))) < other or len(pending) > PENDING_MAX):
+                del pending[oldest]
+                self.unpaired += 1
 
     def _plan(self, p: FootstepPlan) -> None:
         g = self._last_truth
