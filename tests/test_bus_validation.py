@@ -67,15 +67,17 @@ class Probe:
             time.sleep(0.05)
         return False
 
-    def rejected(self, service: str, key: str, reason: str, timeout: float = 10.0) -> int:
-        """The count of ``reason`` on ``key`` in ``service``'s health, once it is non-zero (or 0 at the timeout)."""
-        deadline = time.monotonic() + timeout
+    def rejected(self, service: str, key: str, reason: str, expected: int = 1, timeout: float = 10.0) -> int:
+        """The count of ``reason`` on ``key`` in ``service``'s health once it has reached ``expected`` (the
+        messages may be handled after the first health answer), or the last count at the timeout."""
+        deadline, count = time.monotonic() + timeout, 0
         while time.monotonic() < deadline:
             h = self.admin.health(self.robot, service)
-            if h is not None and h.rejected.get(key, {}).get(reason, 0) > 0:
-                return h.rejected[key][reason]
+            count = h.rejected.get(key, {}).get(reason, 0) if h is not None else count
+            if count >= expected:
+                return count
             time.sleep(0.1)
-        return 0
+        return count
 
     def close(self) -> None:
         for sub in self._subs:
@@ -173,11 +175,11 @@ def test_nonsense_is_rejected_per_key_and_reason_and_the_robot_walks_on(analytic
     p.put(keys.joint_targets(r), encode(JointTargets(tick=p.tick() + 1, t=0.0, positions=beyond)))
 
     for service in ("estimation", "analytic", "motion"):
-        assert p.rejected(service, keys.command(r), "range:$.step_size[0]") == 2, service
+        assert p.rejected(service, keys.command(r), "range:$.step_size[0]", expected=2) == 2, service
     assert p.rejected("analytic", keys.state(r), "range:$.pitch") == 1
     assert p.rejected("estimation", keys.sensors(r), "range:$.t") == 1  # the first field that is NaN
     assert p.rejected("motion", keys.sensors(r), "range:$.t") == 1
-    assert p.rejected("plant", keys.joint_targets(r), "range:$.positions[0]") == 2
+    assert p.rejected("plant", keys.joint_targets(r), "range:$.positions[0]", expected=2) == 2
     assert p.rejected("plant", keys.joint_targets(r), "joint_limit") == 1
     # nothing of it reached a core: every target since is finite, and the robot still walks upright
     assert p.ticks_advance(200)
