@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -42,28 +43,27 @@ class ImageBuild:
             self.proc = subprocess.Popen(["nice", "-n", "19", "make", "-s", "-C", str(ROOT), "docker-image",
                                           f"IMAGE={image}", "DOCKER_BUILD_FLAGS=--cpu-shares=2"],
                                          stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        threading.Thread(target=self._time, name="image-build", daemon=True).start()
+        self._timer = threading.Thread(target=self._time, name="image-build", daemon=True)
+        self._timer.start()
 
     def _time(self) -> None:
+        """Notes when the build ended (``wait`` may be called long after)."""
         self.proc.wait()
         self.took = time.monotonic() - self.started
 
     def wait(self, timeout: float) -> float:
         """Seconds the build took; AssertionError with the end of its log if it failed or outlasted ``timeout``."""
-        try:
-            self.proc.wait(timeout=max(0.0, self.started + timeout - time.monotonic()))
-        except subprocess.TimeoutExpired:
+        self._timer.join(max(0.0, self.started + timeout - time.monotonic()))
+        if self._timer.is_alive():
             self.stop()
             raise AssertionError(f"make docker-image did not finish within {timeout:.0f} s: "
-                                 f"{self.log.read_text()[-2000:]}") from None
+                                 f"{self.log.read_text()[-2000:]}")
         assert self.proc.returncode == 0, f"make docker-image failed: {self.log.read_text()[-3000:]}"
-        while self.took is None:  # the timing thread is a moment behind the exit
-            time.sleep(0.01)
         return self.took
 
     def stop(self) -> None:
         if self.proc.poll() is None:
-            os.killpg(self.proc.pid, 9)
+            os.killpg(self.proc.pid, signal.SIGKILL)
             self.proc.wait()
 
 
