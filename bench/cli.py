@@ -23,6 +23,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "push_sweep": ("bench.push_sweep", "push-recovery survival rate per impulse from behind (in-process stack)"),
     "walk_check": ("bench.walk_check", "walking acceptance: survival in place (60 s x 10 seeds), forward step-size error"),
     "ablation": ("bench.ablation", "a saved learner frozen, with all or some of its outputs, against analytic per part of the step"),
+    "headroom": ("bench.headroom", "the analytic falls any held step-size / timing offset could save: the ceiling of the learner's outputs"),
     "learn-probe": ("bench.learn_probe", "Fig. 6: learned_only from scratch, falls over repeated pushes per seed"),
     "replay": ("bench.replay", "recordings: their cost to a trial, read-back and GIF / MP4 render speed"),
     "mode_switch": ("bench.mode_switch", "a walk command switched on a walking robot: where it goes (in-process stack)"),

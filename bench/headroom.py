@@ -1,0 +1,226 @@
+"""`biped bench headroom`: how many of the analytic controller's falls any step-size or timing offset could save.
+
+The learner (services/learning) only adds offsets to the analytic footstep and timing (Missura & Behnke,
+"Online Learning of Bipedal Walking Stabilization": dS, dT). This bench measures the ceiling of that
+policy class on the pushes of `biped bench ablation` (the same trials, target phases of the step and
+impulses, so its analytic baseline is push for push that bench's): each episode walks under the analytic
+law until its push, and there the process forks (an exact copy of the plant, the controllers and the
+random generators), once per offset of the grid ``--dx`` x ``--dt`` (m added to the footstep's x, s added
+to the step timing); each copy holds its offset from the push tick for ``--hold`` s, then walks on under
+the analytic law, and the push fells the robot if it falls within ``--after`` s of it. The grid point
+(0, 0) is the analytic law itself.
+
+Result:
+
+* ``analytic``: falls / pushes at (0, 0), in total, per part of the step and per impulse;
+* ``any_offset``: the pushes analytic falls on that at least one offset survives (``rescued``), and the
+  falls left when each push gets its best offset: an upper bound for this class that includes luck (a
+  chaotic gait may survive one offset by chance);
+* ``per_offset``: each offset applied to every push: falls, and the paired counts against analytic (only
+  analytic fell, only this fell, exact McNemar p);
+* ``cell_policy``: one offset per (part of the step, impulse), chosen on half the pushes of the cell (even
+  or odd i) and scored on the other half, both ways: what a policy that knows only the phase and the
+  impulse could gain, the luck of the choosing half left out; the paired counts against analytic on the
+  scoring halves.
+
+Episodes run in a pool of ``--workers`` (at most 2) processes; each forks its grid one copy at a time.
+
+    biped bench headroom --campaign campaigns/fig4.toml --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pickle
+import time
+from multiprocessing import Pool
+from pathlib import Path
+
+import numpy as np
+
+from bench.ablation import PUSH_SEARCH, target_phase, trial_seed
+from interfaces import LearnedOffsets, Push, StateEstimate, WalkCommand
+from interfaces.robot import CONTROL_DT
+from orchestrator.arguments import comma_separated, impulse, non_negative_int, positive_float, positive_int
+from orchestrator.params import StackParams, add_params_argument, campaign_params, params_from_args, to_builtins
+from orchestrator.report.stats import paired_falls, step_fraction
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--campaign", type=Path, default=None,
+                        help="campaign file whose [params] set the plant and the controllers")
+    parser.add_argument("--dx", type=comma_separated(float), default="-0.1,-0.05,0,0.05,0.1",
+                        help="footstep x offsets, m (default %(default)s)")
+    parser.add_argument("--dt", type=comma_separated(float), default="-0.1,-0.05,0,0.05,0.1",
+                        help="step timing offsets, s (default %(default)s)")
+    parser.add_argument("--hold", type=positive_float, default=1.0, help="s an offset is held from the push")
+    parser.add_argument("--impulses", type=comma_separated(impulse), default="4,4.6,5.2",
+                        help="comma-separated impulses, N s (default %(default)s)")
+    parser.add_argument("--pushes", type=positive_int, default=20, help="pushes per impulse and part of the step")
+    parser.add_argument("--parts", type=positive_int, default=4, help="equal parts of the step the pushes target")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="seed of the trials and target phases")
+    parser.add_argument("--startup", type=positive_float, default=6.0, help="s of walking before the push window")
+    parser.add_argument("--after", type=positive_float, default=3.0, help="s the robot must stand after the push")
+    parser.add_argument("--workers", type=positive_int, default=2, help="processes (at most 2)")
+    add_params_argument(parser)
+
+
+class HeldOffsets:
+    """Stands in for the learning node: answers (dx, 0) m and dt s from ``start`` for ``hold`` ticks, zero
+    otherwise, and never learns."""
+
+    def __init__(self) -> None:
+        self.dx, self.dt, self.start, self.hold = 0.0, 0.0, None, 0
+
+    def hold_from(self, tick: int, dx: float, dt: float, hold_ticks: int) -> None:
+        self.dx, self.dt, self.start, self.hold = dx, dt, tick, hold_ticks
+
+    def tick(self, e: StateEstimate, command: WalkCommand) -> LearnedOffsets:
+        on = self.start is not None and self.start <= e.tick < self.start + self.hold
+        return LearnedOffsets(tick=e.tick, t=e.t, d_step=[self.dx if on else 0.0, 0.0],
+                              d_time=self.dt if on else 0.0)
+
+    def step_job(self, *_):
+        return None
+
+    def fall_job(self, *_):
+        return None
+
+
+_STACKS: dict = {}
+
+
+def _stack(params: StackParams):
+    """One stack per process, reused over its episodes (each resets the chain)."""
+    if params not in _STACKS:
+        from orchestrator.inproc import InProcessStack
+
+        stack = InProcessStack(mode="learned", params=params, learning=False)
+        stack.learning_node = HeldOffsets()
+        _STACKS[params] = stack
+    return _STACKS[params]
+
+
+def _forked(run) -> object:
+    """run() in a forked copy of this process (its whole state: plant, controllers, generators); its result."""
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the copy: run, send, leave without the parent's exit handlers
+        os.close(read)
+        try:
+            data = pickle.dumps(run())
+        except BaseException as exc:  # noqa: BLE001 - carried to the parent, which raises it
+            data = pickle.dumps(exc)
+        with os.fdopen(write, "wb") as out:
+            out.write(data)
+        os._exit(0)
+    os.close(write)
+    with os.fdopen(read, "rb") as inp:
+        data = inp.read()
+    os.waitpid(pid, 0)
+    result = pickle.loads(data)
+    if isinstance(result, BaseException):
+        raise result
+    return result
+
+
+def episode(job: tuple) -> dict:
+    """One trial pushed at step fraction u -> {"pushed", "phase", "fell": {(dx, dt): bool}}."""
+    params, grid, hold, impulse, seed, u, startup, after = job
+    stack = _stack(params)
+    first = stack.reset(seed)
+    earliest, give_up = first.tick + round(startup / CONTROL_DT), first.tick + round((startup + PUSH_SEARCH) / CONTROL_DT)
+    ticks = stack.run()
+    last = None
+    for tick in ticks:
+        now, frac = tick.truth.tick, float(step_fraction(tick.targets.phase))
+        if tick.fall is not None:
+            return {"pushed": False, "phase": None, "fell": {}}
+        if now >= earliest and last is not None and last < u <= frac:
+            break
+        if now >= give_up:
+            return {"pushed": False, "phase": None, "fell": {}}
+        last = frac
+    pushed_at = now + 1
+    stack.request_push(Push(tick=pushed_at, t=0.0, push_id=0, impulse=impulse, direction=[1.0, 0.0], duration=0.1))
+
+    def outcome(dx: float, dt: float):
+        def run() -> bool:
+            stack.learning_node.hold_from(pushed_at, dx, dt, round(hold / CONTROL_DT))
+            for t in ticks:
+                if t.fall is not None:
+                    return True
+                if t.truth.tick >= pushed_at + round(after / CONTROL_DT):
+                    return False
+            raise AssertionError("unreachable: run() never ends")
+        return run
+
+    return {"pushed": True, "phase": frac, "fell": {(dx, dt): _forked(outcome(dx, dt)) for dx, dt in grid}}
+
+
+def headroom(params: StackParams, dxs: list[float], dts: list[float], hold: float, impulses: list[float],
+             pushes: int, parts: int, seed: int = 0, startup: float = 6.0, after: float = 3.0,
+             workers: int = 2) -> dict:
+    grid = [(float(dx), float(dt)) for dx in dxs for dt in dts]
+    if (0.0, 0.0) not in grid:
+        grid.append((0.0, 0.0))
+    keys = [(k, j, i) for k in range(parts) for j in impulses for i in range(pushes)]
+    jobs = [(params, grid, hold, j, trial_seed(seed, i), target_phase(seed, k, i, parts), startup, after)
+            for k, j, i in keys]
+    t0 = time.monotonic()
+    with Pool(max(1, min(workers, 2))) as pool:
+        results = dict(zip(keys, pool.map(episode, jobs, chunksize=2)))
+    done = {key: r["fell"] for key, r in results.items() if r["pushed"]}
+    base = {key: fell[(0.0, 0.0)] for key, fell in done.items()}
+    best = {key: all(fell.values()) for key, fell in done.items()}
+
+    def counts(fell: dict) -> dict:
+        return {"falls": int(sum(fell.values())), "pushes": len(fell),
+                "by_part": [_count(fell, lambda key, k=k: key[0] == k) for k in range(parts)],
+                "by_impulse": {j: _count(fell, lambda key, j=j: key[1] == j) for j in impulses}}
+
+    def against_analytic(fell: dict) -> dict:
+        paired = paired_falls(base, fell)
+        return {"only_analytic": paired.only_first, "only_this": paired.only_second,
+                "p_value": round(paired.p_value, 4)}
+
+    per_offset = [{"dx": dx, "dt": dt, **counts({k: f[(dx, dt)] for k, f in done.items()}),
+                   **against_analytic({k: f[(dx, dt)] for k, f in done.items()})} for dx, dt in grid]
+    policy, chosen = _cell_policy(done, grid, parts, impulses)
+    return {"grid": {"dx_m": dxs, "dt_s": dts}, "hold_s": hold, "parts": parts, "impulses": impulses,
+            "pushes_per_cell": pushes, "seed": seed, "startup_s": startup, "after_s": after,
+            "not_pushed": len(results) - len(done),
+            "analytic": counts(base),
+            "any_offset": {**counts(best), "rescued": sum(base[k] and not best[k] for k in done)},
+            "per_offset": per_offset,
+            "cell_policy": {**counts(policy), **against_analytic(policy), "chosen": chosen},
+            "wall_time_s": round(time.monotonic() - t0, 1), "params": to_builtins(params)}
+
+
+def _cell_policy(done: dict, grid: list, parts: int, impulses: list[float]) -> tuple[dict, list]:
+    """Falls of the offset chosen per (part, impulse) on one parity of i and scored on the other (ties go to
+    (0, 0), then to the first in the grid); the choices as [part, impulse, parity scored, dx, dt]."""
+    order = sorted(grid, key=lambda o: o != (0.0, 0.0))
+    fell, chosen = {}, []
+    for k in range(parts):
+        for j in impulses:
+            for scored in (0, 1):
+                choose = [f for (kk, jj, i), f in done.items() if kk == k and jj == j and i % 2 != scored]
+                pick = min(order, key=lambda o: sum(f[o] for f in choose))
+                chosen.append([k, j, scored, *pick])
+                fell.update({key: f[pick] for key, f in done.items()
+                             if key[0] == k and key[1] == j and key[2] % 2 == scored})
+    return fell, chosen
+
+
+def _count(fell: dict, where) -> list[int]:
+    """[falls, pushes] over the keys ``where`` selects."""
+    sel = [f for key, f in fell.items() if where(key)]
+    return [int(sum(sel)), len(sel)]
+
+
+def run(args: argparse.Namespace) -> dict:
+    params = params_from_args(args, campaign_params(args.campaign))
+    return headroom(params, args.dx, args.dt, args.hold, args.impulses, args.pushes, args.parts, args.seed,
+                    args.startup, args.after, args.workers)
