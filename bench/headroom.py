@@ -37,7 +37,6 @@ import time
 from multiprocessing import Pool
 from pathlib import Path
 
-import numpy as np
 
 from bench.ablation import PUSH_SEARCH, target_phase, trial_seed
 from interfaces import LearnedOffsets, Push, StateEstimate, WalkCommand
