@@ -6,7 +6,9 @@ policy class on the pushes of `biped bench ablation` (the same trials, target ph
 impulses, so its analytic baseline is push for push that bench's): each episode walks under the analytic
 law until its push, and there the process forks (an exact copy of the plant, the controllers and the
 random generators), once per offset of the grid ``--dx`` x ``--dt`` (m added to the footstep's x, s added
-to the step timing); each copy holds its offset from the push tick for ``--hold`` s, then walks on under
+to the step timing); each copy holds its offset from ``--delay`` s after the push's first tick for ``--hold`` s
+(a learner sees a push only through the state it causes: a delay asks how much of the gain needs knowing
+the push at once), then walks on under
 the analytic law, and the push fells the robot if it falls within ``--after`` s of it. The grid point
 (0, 0) is the analytic law itself.
 
@@ -41,19 +43,24 @@ from pathlib import Path
 from bench.ablation import PUSH_SEARCH, target_phase, trial_seed
 from interfaces import LearnedOffsets, Push, StateEstimate, WalkCommand
 from interfaces.robot import CONTROL_DT
-from orchestrator.arguments import comma_separated, impulse, non_negative_int, positive_float, positive_int
+from orchestrator.arguments import (UsageError, comma_separated, finite_float, impulse, non_negative_float,
+                                    non_negative_int, positive_float, positive_int)
 from orchestrator.params import StackParams, add_params_argument, campaign_params, params_from_args, to_builtins
 from orchestrator.report.stats import paired_falls, step_fraction
+
+
+MAX_DX, MAX_DT = 0.5, 2.0  # m, s: the ranges of LearnedOffsets.d_step and .d_time
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--campaign", type=Path, default=None,
                         help="campaign file whose [params] set the plant and the controllers")
-    parser.add_argument("--dx", type=comma_separated(float), default="-0.1,-0.05,0,0.05,0.1",
+    parser.add_argument("--dx", type=comma_separated(finite_float), default="-0.1,-0.05,0,0.05,0.1",
                         help="footstep x offsets, m (default %(default)s)")
-    parser.add_argument("--dt", type=comma_separated(float), default="-0.1,-0.05,0,0.05,0.1",
+    parser.add_argument("--dt", type=comma_separated(finite_float), default="-0.1,-0.05,0,0.05,0.1",
                         help="step timing offsets, s (default %(default)s)")
-    parser.add_argument("--hold", type=positive_float, default=1.0, help="s an offset is held from the push")
+    parser.add_argument("--hold", type=positive_float, default=1.0, help="s an offset is held")
+    parser.add_argument("--delay", type=non_negative_float, default=0.0, help="s from the push to the offset's start")
     parser.add_argument("--impulses", type=comma_separated(impulse), default="4,4.6,5.2",
                         help="comma-separated impulses, N s (default %(default)s)")
     parser.add_argument("--pushes", type=positive_int, default=20, help="pushes per impulse and part of the step")
@@ -126,7 +133,7 @@ def _forked(run) -> object:
 
 def episode(job: tuple) -> dict:
     """One trial pushed at step fraction u -> {"pushed", "phase", "fell": {(dx, dt): bool}}."""
-    params, grid, hold, impulse, seed, u, startup, after = job
+    params, grid, delay, hold, impulse, seed, u, startup, after = job
     stack = _stack(params)
     first = stack.reset(seed)
     earliest, give_up = first.tick + round(startup / CONTROL_DT), first.tick + round((startup + PUSH_SEARCH) / CONTROL_DT)
@@ -146,7 +153,7 @@ def episode(job: tuple) -> dict:
 
     def outcome(dx: float, dt: float):
         def run() -> bool:
-            stack.learning_node.hold_from(pushed_at, dx, dt, round(hold / CONTROL_DT))
+            stack.learning_node.hold_from(pushed_at + round(delay / CONTROL_DT), dx, dt, round(hold / CONTROL_DT))
             for t in ticks:
                 if t.fall is not None:
                     return True
@@ -160,12 +167,12 @@ def episode(job: tuple) -> dict:
 
 def headroom(params: StackParams, dxs: list[float], dts: list[float], hold: float, impulses: list[float],
              pushes: int, parts: int, seed: int = 0, startup: float = 6.0, after: float = 3.0,
-             workers: int = 2) -> dict:
+             workers: int = 2, delay: float = 0.0) -> dict:
     grid = [(float(dx), float(dt)) for dx in dxs for dt in dts]
     if (0.0, 0.0) not in grid:
         grid.append((0.0, 0.0))
     keys = [(k, j, i) for k in range(parts) for j in impulses for i in range(pushes)]
-    jobs = [(params, grid, hold, j, trial_seed(seed, i), target_phase(seed, k, i, parts), startup, after)
+    jobs = [(params, grid, delay, hold, j, trial_seed(seed, i), target_phase(seed, k, i, parts), startup, after)
             for k, j, i in keys]
     t0 = time.monotonic()
     with Pool(max(1, min(workers, 2))) as pool:
@@ -187,7 +194,7 @@ def headroom(params: StackParams, dxs: list[float], dts: list[float], hold: floa
     per_offset = [{"dx": dx, "dt": dt, **counts({k: f[(dx, dt)] for k, f in done.items()}),
                    **against_analytic({k: f[(dx, dt)] for k, f in done.items()})} for dx, dt in grid]
     policy, chosen = _cell_policy(done, grid, parts, impulses)
-    return {"grid": {"dx_m": dxs, "dt_s": dts}, "hold_s": hold, "parts": parts, "impulses": impulses,
+    return {"grid": {"dx_m": dxs, "dt_s": dts}, "delay_s": delay, "hold_s": hold, "parts": parts, "impulses": impulses,
             "pushes_per_cell": pushes, "seed": seed, "startup_s": startup, "after_s": after,
             "not_pushed": len(results) - len(done),
             "analytic": counts(base),
@@ -220,6 +227,9 @@ def _count(fell: dict, where) -> list[int]:
 
 
 def run(args: argparse.Namespace) -> dict:
+    for name, values, bound in (("--dx", args.dx, MAX_DX), ("--dt", args.dt, MAX_DT)):
+        if any(abs(v) > bound for v in values):
+            raise UsageError(f"{name}: offsets are at most {bound} in size (LearnedOffsets' range)")
     params = params_from_args(args, campaign_params(args.campaign))
     return headroom(params, args.dx, args.dt, args.hold, args.impulses, args.pushes, args.parts, args.seed,
-                    args.startup, args.after, args.workers)
+                    args.startup, args.after, args.workers, args.delay)

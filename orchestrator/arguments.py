@@ -42,6 +42,11 @@ def non_negative_int(text: str) -> int:
     return _number(text, int, lambda v: v >= 0, "a whole number >= 0")
 
 
+def non_negative_float(text: str) -> float:
+    """argparse type of a delay, s: a finite number >= 0."""
+    return _number(text, float, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")
+
+
 def finite_float(text: str) -> float:
     """argparse type of a signed quantity (a step size, m): a finite number."""
     return _number(text, float, math.isfinite, "a finite number")
