@@ -17,8 +17,10 @@ target phase in every variant, so two variants are compared push by push (exact 
 Result per variant: falls / pushes per part and per impulse, in total, the paired counts against analytic
 (only analytic fell, only this variant fell, p), what the learner did in the ``OFFSET_WINDOW`` s after
 the push (mean over the pushes of the largest forward footstep offset, m, and of the most negative timing
-offset, s) and how the robot walked before it (``quiet_step_m``: the mean measured step length and width,
-m, over the ``QUIET_STEPS_S`` s before the push window). Episodes run in a pool of ``--workers`` (at most 2) processes.
+offset, s; per part of the step, ``mean_offsets_by_part``, the mean footstep and timing offsets over the
+window) and how the robot walked before it (``quiet_step_m``: the mean measured step length and width, m,
+over the ``QUIET_STEPS_S`` s before the push window). Episodes run in a pool of ``--workers`` (at most 2)
+processes.
 
     biped bench ablation --models runs/fig4/models/learned-r0 --campaign campaigns/fig4.toml --json
 """
@@ -169,10 +171,12 @@ def episode(job: tuple) -> dict:
 
 
 def _offset_summary(offsets: list[tuple[float, float]]) -> dict:
+    """The largest forward footstep offset (m), the most negative timing offset (s) and the mean of each."""
     if not offsets:
-        return {"max_dx": 0.0, "min_dt": 0.0}
+        return {"max_dx": 0.0, "min_dt": 0.0, "mean_dx": 0.0, "mean_dt": 0.0}
     a = np.asarray(offsets)
-    return {"max_dx": float(a[:, 0].max()), "min_dt": float(a[:, 1].min())}
+    return {"max_dx": float(a[:, 0].max()), "min_dt": float(a[:, 1].min()),
+            "mean_dx": float(a[:, 0].mean()), "mean_dt": float(a[:, 1].mean())}
 
 
 def ablation(folder: Path, params: StackParams, variants: list[str] | None, impulses: list[float], pushes: int,
@@ -207,10 +211,17 @@ def ablation(folder: Path, params: StackParams, variants: list[str] | None, impu
                   if done else None,
                   "mean_min_time_offset_s": round(float(np.mean([r["min_dt"] for r in done.values()])), 4)
                   if done else None,
+                  "mean_offsets_by_part": [_mean_offsets([r for key, r in done.items() if key[0] == k])
+                                           for k in range(parts)],
                   "quiet_step_m": _mean_step(done.values())}
     return {"models": str(folder), "n_updates": int(meta["n_updates"]), "variants": out, "parts": parts,
             "impulses": impulses, "pushes_per_cell": pushes, "seed": seed, "startup_s": startup, "after_s": after,
             "wall_time_s": round(time.monotonic() - t0, 1), "params": to_builtins(params)}
+
+
+def _mean_offsets(results: list[dict]) -> list[float] | None:
+    """[footstep x (m), timing (s)] offsets, each episode's mean over the window, averaged over the episodes."""
+    return [round(float(np.mean([r[k] for r in results])), 4) for k in ("mean_dx", "mean_dt")] if results else None
 
 
 def _mean_step(results) -> list[float] | None:

@@ -52,12 +52,13 @@ def test_ablation_pairs_each_variant_with_analytic_push_for_push(tmp_path):
     assert same["analytic"]["pushes"] == same["all"]["pushes"] == 4
     assert same["all"]["only_analytic"] == same["all"]["only_this"] == 0
     assert same["all"]["by_part"] == same["analytic"]["by_part"]
-    assert same["all"]["mean_max_step_offset_m"] == 0.0
+    assert same["all"]["mean_max_step_offset_m"] == 0.0 and same["all"]["mean_offsets_by_part"] == [[0.0, 0.0]] * 2
     length, width = same["analytic"]["quiet_step_m"]  # walking in place: short steps, about the feet's separation
     assert abs(length) < 0.03 and 0.05 < width < 0.15 and same["all"]["quiet_step_m"] == [length, width]
 
     acts = ablation(tmp_path / "trained", StackParams(), ["sagittal", "timing"], **{**grid, "pushes": 1})["variants"]
     assert acts["sagittal"]["mean_max_step_offset_m"] > 0.03
+    assert all(dx > 0.03 and dt == 0.0 for dx, dt in acts["sagittal"]["mean_offsets_by_part"])
     assert acts["timing"]["mean_max_step_offset_m"] == 0.0 and acts["timing"]["mean_min_time_offset_s"] == 0.0
     assert acts["timing"]["by_part"] == acts["analytic"]["by_part"]  # its timing model answers zero
 
