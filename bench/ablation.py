@@ -58,6 +58,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--variants", default=None,
                         help="comma-separated: 'analytic', 'all', or outputs joined by '+' (e.g. sagittal+timing);"
                              " default: analytic, all, and all but each output")
+    add_push_arguments(parser)
+
+
+def add_push_arguments(parser: argparse.ArgumentParser) -> None:
+    """The pushes (impulses, cells of the step, trials) and the pool: shared with `biped bench headroom`."""
     parser.add_argument("--impulses", type=comma_separated(impulse), default="4,4.6,5.2", help="comma-separated impulses, N s (default %(default)s)")
     parser.add_argument("--pushes", type=positive_int, default=20, help="pushes per impulse and part of the step")
     parser.add_argument("--parts", type=positive_int, default=4, help="equal parts of the step the pushes target")
@@ -203,8 +208,8 @@ def ablation(folder: Path, params: StackParams, variants: list[str] | None, impu
         paired = paired_falls(base, fell)
         out[v] = {"outputs": list(dims[v]) if dims[v] is not None else [],
                   "falls": sum(fell.values()), "pushes": len(done), "not_pushed": len(rs) - len(done),
-                  "by_part": [_count(fell, lambda key, k=k: key[0] == k) for k in range(parts)],
-                  "by_impulse": {j: _count(fell, lambda key, j=j: key[1] == j) for j in impulses},
+                  "by_part": [count_falls(fell, lambda key, k=k: key[0] == k) for k in range(parts)],
+                  "by_impulse": {j: count_falls(fell, lambda key, j=j: key[1] == j) for j in impulses},
                   "only_analytic": paired.only_first, "only_this": paired.only_second,
                   "p_value": round(paired.p_value, 4),
                   "mean_max_step_offset_m": round(float(np.mean([r["max_dx"] for r in done.values()])), 4)
@@ -230,7 +235,7 @@ def _mean_step(results) -> list[float] | None:
     return [round(float(v), 4) for v in np.mean(steps, axis=0)] if steps else None
 
 
-def _count(fell: dict, where) -> list[int]:
+def count_falls(fell: dict, where) -> list[int]:
     """[falls, pushes] over the keys ``where`` selects."""
     sel = [f for key, f in fell.items() if where(key)]
     return [int(sum(sel)), len(sel)]

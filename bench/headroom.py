@@ -39,13 +39,11 @@ import time
 from multiprocessing import Pool
 from pathlib import Path
 
-
-from bench.ablation import PUSH_SEARCH, target_phase, trial_seed
+from bench.ablation import PUSH_SEARCH, add_push_arguments, count_falls, target_phase, trial_seed
 from interfaces import LearnedOffsets, Push, StateEstimate, WalkCommand
 from interfaces.robot import CONTROL_DT
-from orchestrator.arguments import (UsageError, comma_separated, finite_float, impulse, non_negative_float,
-                                    non_negative_int, positive_float, positive_int)
-from orchestrator.params import StackParams, add_params_argument, campaign_params, params_from_args, to_builtins
+from orchestrator.arguments import UsageError, comma_separated, finite_float, non_negative_float, positive_float
+from orchestrator.params import StackParams, campaign_params, params_from_args, to_builtins
 from orchestrator.report.stats import paired_falls, step_fraction
 
 
@@ -61,15 +59,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="step timing offsets, s (default %(default)s)")
     parser.add_argument("--hold", type=positive_float, default=1.0, help="s an offset is held")
     parser.add_argument("--delay", type=non_negative_float, default=0.0, help="s from the push to the offset's start")
-    parser.add_argument("--impulses", type=comma_separated(impulse), default="4,4.6,5.2",
-                        help="comma-separated impulses, N s (default %(default)s)")
-    parser.add_argument("--pushes", type=positive_int, default=20, help="pushes per impulse and part of the step")
-    parser.add_argument("--parts", type=positive_int, default=4, help="equal parts of the step the pushes target")
-    parser.add_argument("--seed", type=non_negative_int, default=0, help="seed of the trials and target phases")
-    parser.add_argument("--startup", type=positive_float, default=6.0, help="s of walking before the push window")
-    parser.add_argument("--after", type=positive_float, default=3.0, help="s the robot must stand after the push")
-    parser.add_argument("--workers", type=positive_int, default=2, help="processes (at most 2)")
-    add_params_argument(parser)
+    add_push_arguments(parser)
 
 
 class HeldOffsets:
@@ -183,8 +173,8 @@ def headroom(params: StackParams, dxs: list[float], dts: list[float], hold: floa
 
     def counts(fell: dict) -> dict:
         return {"falls": int(sum(fell.values())), "pushes": len(fell),
-                "by_part": [_count(fell, lambda key, k=k: key[0] == k) for k in range(parts)],
-                "by_impulse": {j: _count(fell, lambda key, j=j: key[1] == j) for j in impulses}}
+                "by_part": [count_falls(fell, lambda key, k=k: key[0] == k) for k in range(parts)],
+                "by_impulse": {j: count_falls(fell, lambda key, j=j: key[1] == j) for j in impulses}}
 
     def against_analytic(fell: dict) -> dict:
         paired = paired_falls(base, fell)
@@ -218,12 +208,6 @@ def _cell_policy(done: dict, grid: list, parts: int, impulses: list[float]) -> t
                 fell.update({key: f[pick] for key, f in done.items()
                              if key[0] == k and key[1] == j and key[2] % 2 == scored})
     return fell, chosen
-
-
-def _count(fell: dict, where) -> list[int]:
-    """[falls, pushes] over the keys ``where`` selects."""
-    sel = [f for key, f in fell.items() if where(key)]
-    return [int(sum(sel)), len(sel)]
 
 
 def run(args: argparse.Namespace) -> dict:
