@@ -6,11 +6,10 @@ policy class on the pushes of `biped bench ablation` (the same trials, target ph
 impulses, so its analytic baseline is push for push that bench's): each episode walks under the analytic
 law until its push, and there the process forks (an exact copy of the plant, the controllers and the
 random generators), once per offset of the grid ``--dx`` x ``--dt`` (m added to the footstep's x, s added
-to the step timing); each copy holds its offset from ``--delay`` s after the push's first tick for ``--hold`` s
-(a learner sees a push only through the state it causes: a delay asks how much of the gain needs knowing
-the push at once), then walks on under
-the analytic law, and the push fells the robot if it falls within ``--after`` s of it. The grid point
-(0, 0) is the analytic law itself.
+to the step timing); each copy holds its offset from ``--delay`` s after the push's first tick for
+``--hold`` s (a learner sees a push only through the state it causes: a delay asks how much of the gain
+needs knowing the push at once), then walks on under the analytic law, and the push fells the robot if it
+falls within ``--after`` s of it. The grid point (0, 0) is the analytic law itself.
 
 Result:
 
@@ -114,7 +113,9 @@ def _forked(run) -> object:
     os.close(write)
     with os.fdopen(read, "rb") as inp:
         data = inp.read()
-    os.waitpid(pid, 0)
+    _, status = os.waitpid(pid, 0)
+    if not data:
+        raise RuntimeError(f"the forked copy {pid} ended without a result (wait status {status})")
     result = pickle.loads(data)
     if isinstance(result, BaseException):
         raise result
