@@ -137,7 +137,6 @@ def episode(job: tuple) -> dict:
     dims, params, folder, impulse, seed, u, startup, after = job
     stack = _stack(dims, params, folder)
     first = stack.reset(seed)
-    earliest, give_up = first.tick + round(startup / CONTROL_DT), first.tick + round((startup + PUSH_SEARCH) / CONTROL_DT)
     window = round(OFFSET_WINDOW / CONTROL_DT)
     pushed_at: int | None = None
     offsets: list[tuple[float, float]] = []
@@ -146,32 +145,59 @@ def episode(job: tuple) -> dict:
         if pushed_at is not None and off is not None and tick <= pushed_at + window:
             offsets.append((off.d_step[0], off.d_time))
 
-    last, phase = None, None
-    quiet_from = earliest - round(QUIET_STEPS_S / CONTROL_DT)
+    quiet_from = first.tick + round(startup / CONTROL_DT) - round(QUIET_STEPS_S / CONTROL_DT)
     quiet: list[tuple[float, float]] = []  # measured steps (x, |y| m) in the QUIET_STEPS_S s before the push
 
-    def result(pushed: bool, fell: bool) -> dict:
+    def before_push(tick) -> None:
+        if tick.step is not None and tick.truth.tick >= quiet_from:
+            quiet.append((tick.step.step_size[0], abs(tick.step.step_size[1])))
+
+    def result(pushed: bool, fell: bool, phase: float | None = None) -> dict:
         steps = np.asarray(quiet).reshape(-1, 2)
         return {"pushed": pushed, "fell": fell, "phase": phase, **_offset_summary(offsets),
                 "quiet_x": float(steps[:, 0].mean()) if len(steps) else None,
                 "quiet_width": float(steps[:, 1].mean()) if len(steps) else None}
 
-    for tick in stack.run(on_tick):
+    ticks = stack.run(on_tick)
+    pushed = push_at_phase(stack, ticks, first.tick, u, startup, impulse, before_push)
+    if pushed is None:
+        return result(False, False)
+    pushed_at, phase = pushed
+    return result(True, fell_within(ticks, pushed_at, after), phase)
+
+
+def push_at_phase(stack, ticks, first_tick: int, u: float, startup: float, impulse: float,
+                  each=None) -> tuple[int, float] | None:
+    """Walks ``ticks`` (``stack.run()``) from ``startup`` s after ``first_tick`` to the first tick at which the
+    CPG's step fraction passes ``u`` (within PUSH_SEARCH s) and asks for a push of ``impulse`` N s from behind
+    over 0.1 s on the next tick: (that tick, the step fraction), or None if the robot fell first or the phase
+    did not come. ``each(tick)`` sees every tick up to that one that did not fall."""
+    earliest = first_tick + round(startup / CONTROL_DT)
+    give_up = first_tick + round((startup + PUSH_SEARCH) / CONTROL_DT)
+    last = None
+    for tick in ticks:
         now, frac = tick.truth.tick, float(step_fraction(tick.targets.phase))
         if tick.fall is not None:
-            return result(pushed_at is not None, pushed_at is not None)
-        if pushed_at is None:
-            if tick.step is not None and now >= quiet_from:
-                quiet.append((tick.step.step_size[0], abs(tick.step.step_size[1])))
-            if now >= earliest and last is not None and last < u <= frac:
-                pushed_at, phase = now + 1, frac
-                stack.request_push(Push(tick=pushed_at, t=0.0, push_id=0, impulse=impulse, direction=[1.0, 0.0],
-                                        duration=0.1))
-            elif now >= give_up:
-                return result(False, False)
-            last = frac
-        elif now >= pushed_at + round(after / CONTROL_DT):
-            return result(True, False)
+            return None
+        if each is not None:
+            each(tick)
+        if now >= earliest and last is not None and last < u <= frac:
+            stack.request_push(Push(tick=now + 1, t=0.0, push_id=0, impulse=impulse, direction=[1.0, 0.0],
+                                    duration=0.1))
+            return now + 1, frac
+        if now >= give_up:
+            return None
+        last = frac
+    raise AssertionError("unreachable: run() never ends")
+
+
+def fell_within(ticks, pushed_at: int, after: float) -> bool:
+    """Whether the robot falls within ``after`` s of tick ``pushed_at``, walking on through ``ticks``."""
+    for tick in ticks:
+        if tick.fall is not None:
+            return True
+        if tick.truth.tick >= pushed_at + round(after / CONTROL_DT):
+            return False
     raise AssertionError("unreachable: run() never ends")
 
 

@@ -38,12 +38,12 @@ import time
 from multiprocessing import Pool
 from pathlib import Path
 
-from bench.ablation import PUSH_SEARCH, add_push_arguments, count_falls, target_phase, trial_seed
-from interfaces import LearnedOffsets, Push, StateEstimate, WalkCommand
+from bench.ablation import add_push_arguments, count_falls, fell_within, push_at_phase, target_phase, trial_seed
+from interfaces import LearnedOffsets, StateEstimate, WalkCommand
 from interfaces.robot import CONTROL_DT
 from orchestrator.arguments import UsageError, comma_separated, finite_float, non_negative_float, positive_float
 from orchestrator.params import StackParams, campaign_params, params_from_args, to_builtins
-from orchestrator.report.stats import paired_falls, step_fraction
+from orchestrator.report.stats import paired_falls
 
 
 MAX_DX, MAX_DT = 0.5, 2.0  # m, s: the ranges of LearnedOffsets.d_step and .d_time
@@ -127,33 +127,19 @@ def episode(job: tuple) -> dict:
     params, grid, delay, hold, impulse, seed, u, startup, after = job
     stack = _stack(params)
     first = stack.reset(seed)
-    earliest, give_up = first.tick + round(startup / CONTROL_DT), first.tick + round((startup + PUSH_SEARCH) / CONTROL_DT)
     ticks = stack.run()
-    last = None
-    for tick in ticks:
-        now, frac = tick.truth.tick, float(step_fraction(tick.targets.phase))
-        if tick.fall is not None:
-            return {"pushed": False, "phase": None, "fell": {}}
-        if now >= earliest and last is not None and last < u <= frac:
-            break
-        if now >= give_up:
-            return {"pushed": False, "phase": None, "fell": {}}
-        last = frac
-    pushed_at = now + 1
-    stack.request_push(Push(tick=pushed_at, t=0.0, push_id=0, impulse=impulse, direction=[1.0, 0.0], duration=0.1))
+    pushed = push_at_phase(stack, ticks, first.tick, u, startup, impulse)
+    if pushed is None:
+        return {"pushed": False, "phase": None, "fell": {}}
+    pushed_at, phase = pushed
 
     def outcome(dx: float, dt: float):
         def run() -> bool:
             stack.learning_node.hold_from(pushed_at + round(delay / CONTROL_DT), dx, dt, round(hold / CONTROL_DT))
-            for t in ticks:
-                if t.fall is not None:
-                    return True
-                if t.truth.tick >= pushed_at + round(after / CONTROL_DT):
-                    return False
-            raise AssertionError("unreachable: run() never ends")
+            return fell_within(ticks, pushed_at, after)
         return run
 
-    return {"pushed": True, "phase": frac, "fell": {(dx, dt): _forked(outcome(dx, dt)) for dx, dt in grid}}
+    return {"pushed": True, "phase": phase, "fell": {(dx, dt): _forked(outcome(dx, dt)) for dx, dt in grid}}
 
 
 def headroom(params: StackParams, dxs: list[float], dts: list[float], hold: float, impulses: list[float],
