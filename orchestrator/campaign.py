@@ -7,7 +7,9 @@ A campaign is a TOML file (see ``campaigns/quick.toml``)::
     seed = 0                            # seeds the push plan and the plant of every trial
     repeats = 1                         # independent repetitions of the whole plan (a learning
                                         # mode learns from zero in each: the paper's Fig. 6 seeds)
-    workers = 1                         # parallel stacks (robots w0, w1, ...)
+    workers = 1                         # parallel stacks (robots w0, w1, ...); also the blocks each
+                                        # non-learning mode's trials are split into (--workers runs
+                                        # them on more or fewer stacks and measures the same)
     record_steps = false                # one row per step in the database
 
     [walk]

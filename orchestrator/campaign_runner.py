@@ -511,8 +511,9 @@ def run_campaign(c: Campaign, pending: list[PlannedPush], store: ResultStore, ou
                  config: RuntimeConfig | None = None, in_process: bool = False,
                  attach: list[str] | None = None, record: PushRecordings | None = None) -> Progress:
     """Run ``pending`` pushes with ``workers`` parallel stacks (or on the running stacks of the ``attach`` robots,
-    one worker each); rows go to ``store`` as they are measured; ``record`` records chosen pushes (bus stacks)."""
-    work = blocks(pending, len(attach) if attach else workers)
+    one worker each); rows go to ``store`` as they are measured; ``record`` records chosen pushes (bus stacks).
+    The work blocks are the file's (``c.workers``), whatever the number of workers that runs them."""
+    work = blocks(pending, c.workers)
     progress = Progress(total=len(pending))
     config = config or RuntimeConfig.from_env()
 

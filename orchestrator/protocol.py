@@ -2,8 +2,9 @@
 
 Work is split into blocks (``blocks``): a learning mode is one block per repeat (one
 learner learns online through all its pushes, from zero); any other mode's pushes of a
-repeat are split into ``workers`` blocks. ``run_block`` measures a block's pushes in order
-on one ``Backend``:
+repeat are split into the file's ``workers`` blocks, however many workers then run them
+(``--workers``, the robots of ``--attach``): the blocks, and so the trials, are a function
+of the file. ``run_block`` measures a block's pushes in order on one ``Backend``:
 
 * a trial starts with a Reset seeded by ``trial_seed`` (a function of the campaign seed and
   the block, not of which worker runs it when: a re-run measures the same trials);
@@ -97,14 +98,15 @@ class Block(NamedTuple):
     pushes: list[PlannedPush]
 
 
-def blocks(pushes: list[PlannedPush], workers: int) -> list[Block]:
-    """Split the pending pushes into work blocks (module docstring). The learning runs, which cannot be
+def blocks(pushes: list[PlannedPush], parts: int) -> list[Block]:
+    """Split the pending pushes into work blocks, ``parts`` per mode and repeat but one for a learning run
+    (module docstring: ``parts`` is the campaign file's ``workers``). The learning runs, which cannot be
     split, come first, so that the other workers share the rest meanwhile."""
     out: list[Block] = []
     for mode, repeat in dict.fromkeys((p.mode, p.repeat) for p in pushes):
         mine = [p for p in pushes if (p.mode, p.repeat) == (mode, repeat)]
-        parts = 1 if mode in LEARNING_MODES else workers
-        out.extend(Block(i, chunk) for i, chunk in enumerate(mine[i::parts] for i in range(parts)) if chunk)
+        n = 1 if mode in LEARNING_MODES else parts
+        out.extend(Block(i, chunk) for i, chunk in enumerate(mine[i::n] for i in range(n)) if chunk)
     return sorted(out, key=lambda b: b.pushes[0].mode not in LEARNING_MODES)
 
 

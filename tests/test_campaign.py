@@ -221,7 +221,7 @@ def test_a_resumed_campaign_replaces_the_killed_orchestrators_router(tmp_path, p
 @pytest.mark.integration
 def test_the_in_process_workers_exit_with_a_killed_orchestrator(tmp_path, private_config, tiny_campaign):
     out, env = tmp_path / "out", campaign_env(private_config, tmp_path)
-    proc = start_campaign(tiny_campaign(push={"count": 40}), out, env, "--in-process", "--workers", "2")
+    proc = start_campaign(tiny_campaign(workers=2, push={"count": 40}), out, env, "--in-process")
     workers: list[int] = []
     try:
         wait_rows(out, 1, proc, timeout=180)
@@ -285,7 +285,7 @@ def test_sigkill_learning_service_restarts_with_its_saved_model(tmp_path, privat
         kill_tree_leftovers(out)
 
 
-REPRODUCIBLE = {"name": "tr", "modes": ["open_loop", "learned_only"], "seed": 3, "repeats": 2,
+REPRODUCIBLE = {"name": "tr", "modes": ["open_loop", "learned_only"], "seed": 3, "repeats": 2, "workers": 2,
                 "push": {"count": 3, "impulse": {"values": [2.5, 0.8, 2.0]}, "jitter": 0.9},
                 "params": {"learner": {"eta": 0.5}}}
 
@@ -322,6 +322,27 @@ def test_a_campaign_rerun_measures_the_same_pushes(tmp_path, private_config, tin
     assert records["a"][1] == "services" and records["inproc"][1] == "in-process"
     assert stored == json.loads(records["inproc"][0]) == to_builtins(resolve({"learner": {"eta": 0.5}}))
     assert stored["cpg"] == to_builtins(StackParams().cpg)
+
+
+def test_the_worker_count_runs_the_same_trials(tmp_path, tiny_campaign):
+    """The file's ``workers`` splits an analytic mode's pushes into blocks, and so into trials; ``--workers``
+    only says how many processes run the blocks: one or two measure the same pushes in the same trials (the
+    ticks are each process's clock)."""
+    path = tiny_campaign(name="tw", modes=["analytic"], seed=5, workers=2,
+                         push={"count": 4, "impulse": {"values": [0.5, 1.0]}})
+    outcomes = []
+    for n in (1, 2):
+        out = tmp_path / f"w{n}"
+        run = subprocess.run([sys.executable, "-m", "orchestrator.cli", "campaign", "run", str(path), "--out", str(out),
+                              "--in-process", "--workers", str(n)], capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stdout + run.stderr
+        assert f"{n} workers" in run.stdout
+        con = sqlite3.connect(out / "results.sqlite")
+        outcomes.append(con.execute("SELECT push_index, valid, fell, phase, max_tilt, step_sizes, trials.seed "
+                                    "FROM pushes JOIN trials ON trials.id = trial_id ORDER BY push_index").fetchall())
+        con.close()
+    assert len(outcomes[0]) == 4 and all(row[1] == 1 for row in outcomes[0])
+    assert outcomes[0] == outcomes[1]
 
 
 def test_in_process_resume_replays_a_learning_run_cut_short(tmp_path, tiny_campaign):
