@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import logging
 import shutil
@@ -130,23 +131,30 @@ def _inside(path: Path, folder: Path) -> bool:
 
 
 def discard_cut_short(c: campaign_file.Campaign, store: ResultStore, modes: list[str] | None = None) -> list[str]:
-    """On --resume: move every learning (mode, repeat) of ``modes`` (default: all) stored incomplete (fewer
-    valid pushes than planned, or any invalid) out of ``pushes`` (ResultStore.discard_run), as its learner
-    cannot go on identically; one line per discarded run."""
+    """On --resume: move every work block (``protocol.blocks``) of ``modes`` (default: all) stored incomplete
+    (fewer valid pushes than planned, or any invalid) out of ``pushes`` (ResultStore.discard_run): neither its
+    trials nor a learning run's learner can go on identically, so it re-runs from its first push. One line
+    per discarded block."""
     from interfaces import LEARNING_MODES
+    from orchestrator.protocol import block_parts
 
     lines = []
-    stored = store.run_counts()
+    stored = store.stored()
     for mode in c.modes:
-        if mode not in LEARNING_MODES or (modes is not None and mode not in modes):
+        if modes is not None and mode not in modes:
             continue
-        for repeat in range(c.repeats):
-            valid, invalid = stored.get((mode, repeat), (0, 0))
-            if (valid or invalid) and (valid < c.push.count or invalid):
-                reason = (f"learning run cut short ({valid} of {c.push.count} pushes valid, {invalid} invalid): "
-                          "it re-runs from its first push")
-                n = store.discard_run(mode, repeat, reason)
-                lines.append(f"discarded {mode}/r{repeat}: {n} stored pushes moved to discarded_pushes, {reason}")
+        n = block_parts(mode, c.workers)
+        for repeat, part in itertools.product(range(c.repeats), range(n)):
+            indexes = range(part, c.push.count, n)
+            kept = [stored[key] for key in ((mode, repeat, i) for i in indexes) if key in stored]
+            valid, invalid = sum(kept), len(kept) - sum(kept)
+            if not kept or valid == len(indexes):
+                continue
+            what = "learning run" if mode in LEARNING_MODES else f"block {part} of {n}"
+            reason = (f"{what} cut short ({valid} of {len(indexes)} pushes valid, {invalid} invalid): it re-runs "
+                      "from its first push")
+            moved = store.discard_run(mode, repeat, reason, set(indexes))
+            lines.append(f"discarded {mode}/r{repeat}: {moved} stored pushes moved to discarded_pushes, {reason}")
     return lines
 
 
@@ -213,7 +221,8 @@ def _measure(c: campaign_file.Campaign, store: ResultStore, file: Path, file_has
             return 2
     else:
         store.write_campaign(c.name, str(file), file_hash, code_version(), msgspec.to_builtins(c), params, backend)
-    for line in discard_cut_short(c, store, modes) if resume else ():
+    # attached stacks run in real time, where no trial is replayed identically: only their missing pushes run
+    for line in discard_cut_short(c, store, modes) if resume and not attach else ():
         print(line, flush=True)
     done = store.done()
     pending = [p for p in campaign_file.plan(c) if (p.mode, p.repeat, p.index) not in done

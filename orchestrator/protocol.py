@@ -2,9 +2,11 @@
 
 Work is split into blocks (``blocks``): a learning mode is one block per repeat (one
 learner learns online through all its pushes, from zero); any other mode's pushes of a
-repeat are split into the file's ``workers`` blocks, however many workers then run them
-(``--workers``, the robots of ``--attach``): the blocks, and so the trials, are a function
-of the file. ``run_block`` measures a block's pushes in order on one ``Backend``:
+repeat are split into the file's ``workers`` blocks (push ``index`` into block ``index %
+workers``), however many workers then run them (``--workers``, the robots of ``--attach``):
+the blocks, and so the trials, are a function of the file. A block cut short cannot go on
+in the same trials, so ``--resume`` replays it from its first push (``campaign_cli.
+discard_cut_short``). ``run_block`` measures a block's pushes in order on one ``Backend``:
 
 * a trial starts with a Reset seeded by ``trial_seed`` (a function of the campaign seed and
   the block, not of which worker runs it when: a re-run measures the same trials);
@@ -98,15 +100,24 @@ class Block(NamedTuple):
     pushes: list[PlannedPush]
 
 
+def block_parts(mode: str, parts: int) -> int:
+    """How many blocks a (mode, repeat) is split into: one for a learning run, else ``parts`` (the file's
+    ``workers``)."""
+    return 1 if mode in LEARNING_MODES else parts
+
+
 def blocks(pushes: list[PlannedPush], parts: int) -> list[Block]:
-    """Split the pending pushes into work blocks, ``parts`` per mode and repeat but one for a learning run
-    (module docstring: ``parts`` is the campaign file's ``workers``). The learning runs, which cannot be
-    split, come first, so that the other workers share the rest meanwhile."""
+    """The work blocks of the pending pushes (module docstring: ``parts`` is the campaign file's ``workers``):
+    push ``index`` of a (mode, repeat) is in block ``index % block_parts(mode, parts)``, whichever of its
+    pushes are pending. The learning runs, which cannot be split, come first, so that the other workers
+    share the rest meanwhile."""
     out: list[Block] = []
     for mode, repeat in dict.fromkeys((p.mode, p.repeat) for p in pushes):
-        mine = [p for p in pushes if (p.mode, p.repeat) == (mode, repeat)]
-        n = 1 if mode in LEARNING_MODES else parts
-        out.extend(Block(i, chunk) for i, chunk in enumerate(mine[i::n] for i in range(n)) if chunk)
+        n = block_parts(mode, parts)
+        for part in range(n):
+            chunk = [p for p in pushes if (p.mode, p.repeat) == (mode, repeat) and p.index % n == part]
+            if chunk:
+                out.append(Block(part, chunk))
     return sorted(out, key=lambda b: b.pushes[0].mode not in LEARNING_MODES)
 
 

@@ -2,14 +2,15 @@
 
 Written push by push, one transaction each, as the pushes are measured: a
 killed orchestrator loses at most the push in flight, and ``--resume`` skips
-exactly the VALID pushes already stored (``UNIQUE(mode, repeat, push_index)``):
+exactly the VALID pushes stored (``UNIQUE(mode, repeat, push_index)``) once it
+has discarded the work blocks cut short (``campaign_cli.discard_cut_short``):
 an invalid push is measured again, and its earlier row moves to
 ``invalid_attempts`` in the transaction that stores the new one, so every push
-is once in ``pushes`` and nothing is lost. ``discard_run`` moves a whole
-(mode, repeat) out of ``pushes`` (a learning run cut short replays from its
-first push). Several processes may write one database (the in-process
-workers): SQLite's locks serialise them. Every fault (folder, file, corrupt
-page, full disk) is a ``ResultStoreError`` with a one-line message.
+is once in ``pushes`` and nothing is lost. ``discard_run`` moves a (mode,
+repeat), or some of its pushes, out of ``pushes`` (a work block cut short
+replays from its first push). Several processes may write one database (the
+in-process workers): SQLite's locks serialise them. Every fault (folder, file,
+corrupt page, full disk) is a ``ResultStoreError`` with a one-line message.
 
 Tables
 ======
@@ -286,12 +287,11 @@ class ResultStore:
             return {(m, r, i) for m, r, i in self._db.execute(
                 "SELECT mode, repeat, push_index FROM pushes WHERE valid = 1")}
 
-    def run_counts(self) -> dict[tuple[str, int], tuple[int, int]]:
-        """(mode, repeat) -> (valid pushes, invalid pushes) stored in ``pushes``."""
+    def stored(self) -> dict[tuple[str, int, int], bool]:
+        """(mode, repeat, push_index) -> valid, of every push stored in ``pushes``."""
         with self._guard("cannot read the pushes"):
-            rows = self._db.execute("SELECT mode, repeat, coalesce(sum(valid = 1), 0), coalesce(sum(valid IS NOT 1), 0) "
-                                    "FROM pushes GROUP BY mode, repeat").fetchall()
-        return {(m, int(r)): (int(v), int(inv)) for m, r, v, inv in rows}
+            return {(m, int(r), int(i)): v == 1 for m, r, i, v in self._db.execute(
+                "SELECT mode, repeat, push_index, valid FROM pushes")}
 
     def new_trial(self, worker: int, robot: str, mode: str, seed: int) -> int:
         with self._transaction("cannot store a trial") as db:
@@ -368,18 +368,20 @@ class ResultStore:
             db.execute("UPDATE explorations SET discarded = ? WHERE mode = ? AND repeat = ? AND discarded IS NULL",
                        (time.time(), mode, repeat))
 
-    def discard_run(self, mode: str, repeat: int, reason: str) -> int:
-        """Move every row of (mode, repeat) from ``pushes`` (and their steps) to ``discarded_pushes`` with
-        ``reason`` and the time, in one transaction; returns how many pushes moved."""
+    def discard_run(self, mode: str, repeat: int, reason: str, indexes: set[int] | None = None) -> int:
+        """Move the rows of (mode, repeat) from ``pushes`` (and their steps) to ``discarded_pushes`` with
+        ``reason`` and the time, in one transaction: all of them, or those of push ``indexes``; returns how
+        many pushes moved."""
         with self._transaction(f"cannot discard {mode}/r{repeat}") as db:
-            ids = [row[0] for row in db.execute("SELECT id FROM pushes WHERE mode = ? AND repeat = ? ORDER BY id",
-                                                (mode, repeat))]
+            ids = [row[0] for row in db.execute("SELECT id, push_index FROM pushes WHERE mode = ? AND repeat = ? "
+                                                "ORDER BY id", (mode, repeat))
+                   if indexes is None or row[1] in indexes]
             now = time.time()
             for push_id in ids:
                 cur = db.execute(f"INSERT INTO discarded_pushes (push_id, {PUSH_COLUMNS}, discard_reason, discarded) "
                                  f"SELECT id, {PUSH_COLUMNS}, ?, ? FROM pushes WHERE id = ?", (reason, now, push_id))
                 self._move_steps(db, push_id, "discarded_pushes", int(cur.lastrowid))
-            db.execute("DELETE FROM pushes WHERE mode = ? AND repeat = ?", (mode, repeat))
+                db.execute("DELETE FROM pushes WHERE id = ?", (push_id,))
         return len(ids)
 
     def close(self) -> None:

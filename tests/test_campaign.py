@@ -345,6 +345,35 @@ def test_the_worker_count_runs_the_same_trials(tmp_path, tiny_campaign):
     assert outcomes[0] == outcomes[1]
 
 
+def test_a_resumed_block_is_replayed_in_the_trials_of_an_uninterrupted_run(tmp_path, tiny_campaign):
+    """An analytic block cut short (push 5 of block 1 = pushes 1, 3, 5 never stored) cannot go on in its
+    trial: the resume moves the block's stored pushes to discarded_pushes and replays it from its first push,
+    storing what the uninterrupted run stored, trial seeds, ticks and phases included; block 0 is kept."""
+    path = tiny_campaign(name="tb", modes=["analytic"], seed=5, workers=2,
+                         push={"count": 6, "impulse": {"values": [0.5, 1.0]}})
+    out = tmp_path / "out"
+    cli = [sys.executable, "-m", "orchestrator.cli", "campaign", "run", str(path), "--out", str(out), "--in-process"]
+    outcome = ("SELECT push_index, valid, fell, at_tick, phase, max_tilt, step_sizes, trials.seed "
+               "FROM pushes JOIN trials ON trials.id = trial_id ORDER BY push_index")
+    first = subprocess.run(cli, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stdout + first.stderr
+    con = sqlite3.connect(out / "results.sqlite")
+    uninterrupted = con.execute(outcome).fetchall()
+    assert [row[:3] for row in uninterrupted] == [(i, 1, 0) for i in range(6)]  # survived: one trial per block
+    con.execute("DELETE FROM pushes WHERE push_index = 5")  # as if killed before the block's last push
+    con.commit()
+    con.close()
+    again = subprocess.run([*cli, "--resume"], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert [line for line in again.stdout.splitlines() if line.startswith("discarded ")] == [
+        "discarded analytic/r0: 2 stored pushes moved to discarded_pushes, block 1 of 2 cut short "
+        "(2 of 3 pushes valid, 0 invalid): it re-runs from its first push"]
+    con = sqlite3.connect(out / "results.sqlite")
+    assert con.execute(outcome).fetchall() == uninterrupted
+    assert con.execute("SELECT push_index FROM discarded_pushes ORDER BY 1").fetchall() == [(1,), (3,)]
+    con.close()
+
+
 def test_in_process_resume_replays_a_learning_run_cut_short(tmp_path, tiny_campaign):
     """A learning run interrupted in the middle cannot go on learning identically: the resume discards its
     stored pushes (one line, moved to discarded_pushes) and replays it from its first push, storing the same

@@ -19,7 +19,7 @@ import msgspec
 import pytest
 
 from orchestrator import campaign as cf
-from orchestrator import campaign_cli
+from orchestrator import campaign_cli, protocol
 from orchestrator.provenance import environment, environment_label
 from orchestrator.results import DB_NAME, PushResult, ResultStore, ResultStoreError
 
@@ -27,8 +27,8 @@ from orchestrator.results import DB_NAME, PushResult, ResultStore, ResultStoreEr
 def campaign_text(tiny_campaign):
     """Factory: the text of a campaign file (conftest.campaign_toml) nothing here runs: seed 1, no [walk],
     0.5 and 1 N s pushes."""
-    def text(name="st", modes=("open_loop",), repeats=1, count=3, jitter=0.4) -> str:
-        return tiny_campaign.text(name=name, modes=list(modes), seed=1, repeats=repeats, walk=None,
+    def text(name="st", modes=("open_loop",), repeats=1, count=3, jitter=0.4, workers=1) -> str:
+        return tiny_campaign.text(name=name, modes=list(modes), seed=1, repeats=repeats, workers=workers, walk=None,
                                   push={"count": count, "impulse": {"values": [0.5, 1.0]}, "jitter": jitter})
 
     return text
@@ -185,7 +185,7 @@ def test_discard_run_moves_the_rows_and_their_steps_in_one_transaction(tmp_path)
     con.close()
 
 
-def test_resume_discards_exactly_the_learning_runs_stored_incomplete(tmp_path, campaign_text):
+def test_resume_discards_exactly_the_blocks_stored_incomplete(tmp_path, campaign_text):
     c, _ = cf.load(write(tmp_path, campaign_text(modes=("open_loop", "learned_only"), repeats=3)))
     store = ResultStore(tmp_path / "out")
     for i in range(3):
@@ -194,17 +194,35 @@ def test_resume_discards_exactly_the_learning_runs_stored_incomplete(tmp_path, c
         store.write_push(push("learned_only", i, repeat=1))  # cut short
     for i in range(3):
         store.write_push(push("learned_only", i, repeat=2, valid=i != 1))  # complete but one invalid
-    store.write_push(push("open_loop", 0))  # not learning: its missing pushes just follow
-    assert campaign_cli.discard_cut_short(c, store, ["open_loop"]) == []  # learned_only is not run now
-    lines = campaign_cli.discard_cut_short(c, store)
-    assert lines == [
+    for i in range(3):
+        store.write_push(push("open_loop", i, repeat=0))  # complete: kept
+    store.write_push(push("open_loop", 0, repeat=1))  # cut short: its trials cannot go on either
+    assert campaign_cli.discard_cut_short(c, store, ["learned_only"]) == [
         "discarded learned_only/r1: 2 stored pushes moved to discarded_pushes, learning run cut short "
         "(2 of 3 pushes valid, 0 invalid): it re-runs from its first push",
         "discarded learned_only/r2: 3 stored pushes moved to discarded_pushes, learning run cut short "
         "(2 of 3 pushes valid, 1 invalid): it re-runs from its first push"]
-    assert store.done() == {("learned_only", 0, 0), ("learned_only", 0, 1), ("learned_only", 0, 2),
-                            ("open_loop", 0, 0)}
+    assert campaign_cli.discard_cut_short(c, store) == [
+        "discarded open_loop/r1: 1 stored pushes moved to discarded_pushes, block 0 of 1 cut short "
+        "(1 of 3 pushes valid, 0 invalid): it re-runs from its first push"]
+    assert store.done() == {("learned_only", 0, i) for i in range(3)} | {("open_loop", 0, i) for i in range(3)}
     assert campaign_cli.discard_cut_short(c, store) == []
+    store.close()
+
+
+def test_resume_discards_only_the_non_learning_block_cut_short(tmp_path, campaign_text):
+    """Push i of a non-learning mode is in block i % workers: the complete block stays, the other re-runs."""
+    c, _ = cf.load(write(tmp_path, campaign_text(modes=("open_loop",), count=5, workers=2)))
+    assert c.workers == 2
+    store = ResultStore(tmp_path / "out")
+    for i in (0, 2, 4, 1):  # block 0 (0, 2, 4) complete, block 1 (1, 3) cut after its first push
+        store.write_push(push("open_loop", i))
+    assert campaign_cli.discard_cut_short(c, store) == [
+        "discarded open_loop/r0: 1 stored pushes moved to discarded_pushes, block 1 of 2 cut short "
+        "(1 of 2 pushes valid, 0 invalid): it re-runs from its first push"]
+    assert store.done() == {("open_loop", 0, i) for i in (0, 2, 4)}
+    pending = [p for p in cf.plan(c) if (p.mode, p.repeat, p.index) not in store.done()]
+    assert [(b.part, [p.index for p in b.pushes]) for b in protocol.blocks(pending, c.workers)] == [(1, [1, 3])]
     store.close()
 
 
