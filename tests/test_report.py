@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from orchestrator.provenance import environment, environment_label
-from orchestrator.report import (choose_bins, fall_curve, fit_logistic, paired_falls, step_profile,
-                                 steps_to_settle, wilson_interval, write_report)
+from orchestrator.report import (choose_bins, fall_curve, fit_logistic, paired_falls, paired_step_error,
+                                 step_profile, steps_to_settle, wilson_interval, write_report)
 from orchestrator.results import PushResult, ResultStore
 
 TRUE_J50 = {"analytic": 1.0, "learned": 3.0}  # N·s
@@ -140,7 +140,7 @@ def test_files_written(campaign):
     json.dumps(summary)  # plain values only
     md = Path(summary["report"]).read_text(encoding="utf-8")
     for text in ("synthetic", "ab" * 32, "v0-test", "fig4_fall_probability.png", "fig5_after_push.png",
-                 "| analytic | 300 | 5 |",
+                 "| analytic | 300 | 5 |", "### Step error push by push", "| analytic vs learned |",
                  f"- environment of the orchestrator (the services may run in another): {environment_label(environment())}\n"):
         assert text in md
 
@@ -150,6 +150,8 @@ def test_after_push_profile(campaign):
     # error 0.02 J, 0.4 per step: the learned mode survives larger pushes -> larger first error
     assert 0 < summary["analytic"]["error_first3_mean"] < summary["learned"]["error_first3_mean"]
     assert summary["analytic"]["steps_to_1cm"] in (1, 2)
+    capture, _ = summary["learned"]["step_error_vs_analytic"]  # the pushes both survived, push by push
+    assert capture["pushes"] > 50 and capture["first_step"] == 1 and capture["ci"][0] < capture["difference"]
     pr = step_profile([np.array([[0.03, 0.0], [0.015, 0.0], [0.005, 0.0]]), np.array([[0.03, 0.0], [0.0, 0.0]])])
     assert pr.n.tolist() == [2, 2, 1] and np.isnan(pr.err_std[2])
     assert steps_to_settle(pr) == 2
@@ -158,6 +160,26 @@ def test_after_push_profile(campaign):
     pr = step_profile([ok, ok, ok, np.array([[0.03, 0.0], [0.005, 0.0], [0.05, 0.0]])])
     assert pr.n.tolist() == [4, 4, 1] and steps_to_settle(pr) == 2
     assert steps_to_settle(pr, min_share=0.0) is None
+
+
+def test_paired_step_error_compares_the_same_pushes_span_by_span():
+    rng = np.random.default_rng(7)
+
+    def push(capture: float) -> np.ndarray:  # 3 capture steps of error ``capture`` (m), then 6 of noise
+        e = np.r_[np.full(3, capture), np.zeros(6)] + rng.normal(0.0, 0.002, 9)
+        return np.c_[e, np.zeros(9)]
+
+    first = {(0, i): push(0.06) for i in range(40)}
+    second = {(0, i): push(0.04) for i in range(40)}
+    second[(0, 40)] = push(0.0)  # a push only the second mode survived: not paired
+    second[(0, 0)] = np.c_[np.full(2, 0.04), np.zeros(2)]  # no step in the second span: out of it only
+    capture, back = paired_step_error(first, second)
+    assert (capture.first_step, capture.last_step, capture.pushes, back.pushes) == (1, 3, 40, 39)
+    assert capture.first == pytest.approx(0.06, abs=1e-3) and capture.second == pytest.approx(0.04, abs=1e-3)
+    assert capture.ci[0] < capture.difference < capture.ci[1] < -0.015 and capture.p_value < 1e-6
+    assert back.ci[0] < 0.0 < back.ci[1] and back.p_value > 0.01  # the same return: no difference
+    none, _ = paired_step_error({(0, 0): push(0.06)}, {(0, 0): push(0.04)})
+    assert none.pushes == 1 and np.isnan(none.p_value) and np.isnan(none.ci[0])
 
 
 def test_empty_database(tmp_path):

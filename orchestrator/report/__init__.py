@@ -16,15 +16,15 @@ from orchestrator.report import figures
 from orchestrator.report.data import ModePushes, read_campaign
 from orchestrator.report.figures import FIG4_NAME, FIG5_NAME, FIG6_NAME
 from orchestrator.report.markdown import REPORT_NAME, document
-from orchestrator.report.stats import (FallCurve, LogisticFit, PairedFalls, StepProfile, choose_bins, fall_curve,
-                                       falls_by_repeat, fit_logistic, fits_by_step_phase, largest_survived_bin,
-                                       learning_curve, mean_error_first_steps, paired_falls, step_profile,
-                                       steps_to_settle, wilson_interval)
+from orchestrator.report.stats import (FallCurve, LogisticFit, PairedFalls, PairedStepError, StepProfile, choose_bins,
+                                       fall_curve, falls_by_repeat, fit_logistic, fits_by_step_phase,
+                                       largest_survived_bin, learning_curve, mean_error_first_steps, paired_falls,
+                                       paired_step_error, step_profile, steps_to_settle, wilson_interval)
 from orchestrator.results import DB_NAME
 
-__all__ = ["FallCurve", "LogisticFit", "PairedFalls", "StepProfile", "choose_bins", "fall_curve",
+__all__ = ["FallCurve", "LogisticFit", "PairedFalls", "PairedStepError", "StepProfile", "choose_bins", "fall_curve",
            "fit_logistic", "fits_by_step_phase", "largest_survived_bin", "learning_curve", "mean_error_first_steps",
-           "paired_falls", "step_profile", "steps_to_settle", "wilson_interval", "write_report"]
+           "paired_falls", "paired_step_error", "step_profile", "steps_to_settle", "wilson_interval", "write_report"]
 
 MODE_ORDER = ("open_loop", "analytic", "learned", "learned_only")  # report order; other modes follow by name
 
@@ -59,7 +59,8 @@ def write_report(out_dir: Path) -> dict:
     recovery_steps_mean, step_size_mean (m), walking_falls, paired_vs_<previous mode>, by_step_phase (J50 over the
     pushes of each quarter of the step, if the pushes have phases and more than one impulse), error_first3_mean (m),
     steps_to_1cm, per_step (n, mean and mean |step-size error| in m, trunk pitch at step end in deg, per step
-    after the push), learning_curve where they apply, and the paths "figure", "report", "fig5" and "fig6"
+    after the push), step_error_vs_<previous mode with steps> (PairedStepError per span of steps, m),
+    learning_curve where they apply, and the paths "figure", "report", "fig5" and "fig6"
     (None if not drawn)."""
     out_dir = Path(out_dir)
     campaign, pushes = read_campaign(out_dir / DB_NAME)
@@ -78,13 +79,16 @@ def write_report(out_dir: Path) -> dict:
     for m, bins in by_phase.items():
         summary[m]["by_step_phase"] = [{"from": b.lo, "to": b.hi, "pushes": b.fit.n, "falls": b.fit.falls,
                                         **_j50_fields(b.fit)} for b in bins]
-    profiles = {m: step_profile(pushes[m].steps) for m in modes if pushes[m].steps}
+    profiles = {m: step_profile(list(pushes[m].steps.values())) for m in modes if pushes[m].steps}
     for m, pr in profiles.items():
-        summary[m]["error_first3_mean"] = mean_error_first_steps(pushes[m].steps)
+        summary[m]["error_first3_mean"] = mean_error_first_steps(list(pushes[m].steps.values()))
         summary[m]["steps_to_1cm"] = steps_to_settle(pr)
         summary[m]["per_step"] = {"n": pr.n.tolist(), "error_mean_m": _rounded(pr.err_mean, 4),
                                   "abs_error_m": _rounded(pr.abs_err_mean, 4),
                                   "pitch_deg": _rounded(np.degrees(pr.pitch_mean), 2)}
+    step_errors = {(a, b): paired_step_error(pushes[a].steps, pushes[b].steps) for a, b in pairwise(profiles)}
+    for (a, b), spans in step_errors.items():
+        summary[b][f"step_error_vs_{a}"] = [dataclasses.asdict(span) for span in spans]
     runs = {m: falls_by_repeat(pushes[m].fell_by_key()) for m in modes}
     learning = {m: learning_curve(r, falls_by_repeat(pushes[m].follows_by_key())) for m, r in runs.items()
                 if len(r) > 1}
@@ -101,7 +105,8 @@ def write_report(out_dir: Path) -> dict:
     if fig6:
         figures.learning_from_scratch(fig6, campaign.name, learning, colours)
     report = out_dir / REPORT_NAME
-    report.write_text(document(campaign, DB_NAME, summary, paired, by_phase, profiles, learning), encoding="utf-8")
+    report.write_text(document(campaign, DB_NAME, summary, paired, by_phase, profiles, learning, step_errors),
+                      encoding="utf-8")
     summary.update(figure=str(fig4), report=str(report), fig5=str(fig5) if fig5 else None,
                    fig6=str(fig6) if fig6 else None)
     return summary

@@ -78,8 +78,8 @@ class ModePushes:
     fell: np.ndarray  # bool
     recovery_steps: list[int | None]  # steps within the outcome window
     step_sizes: list[list[list[float]]]  # measured [x, y] of those steps (m)
-    steps: list[np.ndarray]  # per survived push with step rows: (steps, 2) array of
-    # [size_x - commanded_x (m), theta_pitch_e (rad)], ordered by time after the push
+    steps: dict[tuple[int, int], np.ndarray]  # (repeat, push_index) of each survived push with step rows ->
+    # (steps, 2) array of [size_x - commanded_x (m), theta_pitch_e (rad)], ordered by time after the push
     invalid: int  # pushes with valid != 1
     walking_falls: int  # trials that ended in a fall before their push (the push was retried)
     follows_survived: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # bool per push: it came in
@@ -120,7 +120,7 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
         valid = db.execute("SELECT mode, repeat, push_index, impulse, fell, recovery_steps, step_sizes, phase, "
                            "trial_id FROM pushes WHERE valid = 1 ORDER BY id").fetchall()
         step_rows = db.execute(
-            "SELECT p.mode, s.push_id, s.size_x, s.commanded_x, s.theta_pitch_e FROM steps s "
+            "SELECT p.mode, p.repeat, p.push_index, s.size_x, s.commanded_x, s.theta_pitch_e FROM steps s "
             "JOIN pushes p ON p.id = s.push_id WHERE p.valid = 1 AND p.fell = 0 "
             "ORDER BY s.push_id, s.t_after_push, s.step_index").fetchall()
     finally:
@@ -128,9 +128,9 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
     pushes: dict[str, list[tuple]] = {m: [] for m in invalid}
     for mode, *push in valid:
         pushes.setdefault(mode, []).append(push)
-    steps: dict[str, dict[int, list[tuple[float, float]]]] = {}
-    for mode, push_id, sx, cx, pitch in step_rows:
-        steps.setdefault(mode, {}).setdefault(push_id, []).append((sx - cx, pitch))
+    steps: dict[str, dict[tuple[int, int], list[tuple[float, float]]]] = {}
+    for mode, repeat, index, sx, cx, pitch in step_rows:
+        steps.setdefault(mode, {}).setdefault((repeat, index), []).append((sx - cx, pitch))
     spec = json.loads(row[6]) if row and row[6] else {}
     campaign = Campaign(*row[:5], json.loads(row[5]) if row[5] else None, versions,
                         environment_label(json.loads(row[7])) if row[7] else "not recorded", environments,
@@ -144,7 +144,7 @@ def read_campaign(path: Path) -> tuple[Campaign, dict[str, ModePushes]]:
         fell=np.array([bool(r[3]) for r in rows], dtype=bool),
         recovery_steps=[r[4] for r in rows],
         step_sizes=[json.loads(r[5]) if r[5] else [] for r in rows],
-        steps=[np.array(v, dtype=float) for v in steps.get(m, {}).values()],
+        steps={key: np.array(v, dtype=float) for key, v in steps.get(m, {}).items()},
         invalid=int(invalid.get(m, 0)), walking_falls=int(walking.get(m) or 0),
         follows_survived=_follows_survived(rows),
         phase=np.array([np.nan if r[6] is None else r[6] for r in rows], dtype=float)) for m, rows in pushes.items()}

@@ -6,7 +6,7 @@ import numpy as np
 
 from orchestrator.report.data import Campaign
 from orchestrator.report.figures import FIG4_NAME, FIG5_NAME, FIG6_NAME
-from orchestrator.report.stats import PairedFalls, PhaseBin, StepProfile
+from orchestrator.report.stats import PairedFalls, PairedStepError, PhaseBin, StepProfile
 
 REPORT_NAME = "report.md"
 
@@ -86,6 +86,22 @@ def _after_push(profiles: dict[str, StepProfile], summary: dict[str, dict]) -> l
     return lines + ["", f"![Step-size error and trunk pitch after the push]({FIG5_NAME})", ""]
 
 
+def _paired_step_error(step_errors: dict[tuple[str, str], list[PairedStepError]]) -> list[str]:
+    spans = next(iter(step_errors.values()))
+    head = " | ".join(f"steps {s.first_step}–{s.last_step}: A, B | B − A [95 % CI] | p" for s in spans)
+    lines = ["### Step error push by push", "",
+             "Over the pushes both modes survived (the same push): each push's mean |step-size error| over a span "
+             "of steps after it (cm), its mean over the pushes, the difference B − A with its 95 % interval "
+             "(paired t) and the two-sided Wilcoxon signed-rank p. The first span holds the capture steps, the "
+             "second the return to the reference.", "",
+             f"| modes (A vs B) | pushes | {head} |", "|---|---:|" + "---:|---|---:|" * len(spans)]
+    for (a, b), row in step_errors.items():
+        cells = " | ".join(f"{_fmt(s.first * 100)}, {_fmt(s.second * 100)} | {_fmt(s.difference * 100)} "
+                           f"[{_fmt(s.ci[0] * 100)}, {_fmt(s.ci[1] * 100)}] | {_fmt(s.p_value, '.2g')}" for s in row)
+        lines.append(f"| {a} vs {b} | {row[0].pushes} | {cells} |")
+    return lines + [""]
+
+
 def _learning(curves: dict[str, dict]) -> list[str]:
     lines = ["## Learning from scratch (Fig. 6)", "",
              "Each run (repeat) learns from zero; falls per push number over the runs. After the first survived "
@@ -131,10 +147,11 @@ def _rate(falls: int, pushes: int) -> str:
 
 
 def document(campaign: Campaign, db_name: str, summary: dict[str, dict], paired: dict[tuple[str, str], PairedFalls],
-             by_phase: dict[str, list[PhaseBin]], profiles: dict[str, StepProfile], learning: dict[str, dict]) -> str:
+             by_phase: dict[str, list[PhaseBin]], profiles: dict[str, StepProfile], learning: dict[str, dict],
+             step_errors: dict[tuple[str, str], list[PairedStepError]] | None = None) -> str:
     """report.md. ``summary``: per mode in report order, as returned by ``write_report``; ``paired``,
-    ``by_phase`` (fits per part of the step), ``profiles`` and ``learning`` (learning curves): the sections after
-    Fig. 4, each left out if empty."""
+    ``by_phase`` (fits per part of the step), ``profiles``, ``step_errors`` (paired per pair of modes) and
+    ``learning`` (learning curves): the sections after Fig. 4, each left out if empty."""
     lines = _header(campaign, db_name, summary)
     if campaign.exploration:
         lines += _exploration(campaign)
@@ -147,6 +164,8 @@ def document(campaign: Campaign, db_name: str, summary: dict[str, dict], paired:
         lines += _by_step_phase(by_phase)
     if profiles:
         lines += _after_push(profiles, summary)
+    if step_errors:
+        lines += _paired_step_error(step_errors)
     if learning:
         lines += _learning(learning)
     return "\n".join(lines)

@@ -1,5 +1,6 @@
 """Statistics of a push campaign: binned fall probability with Wilson intervals, the Firth logistic fit and
-J50, the paired McNemar test, step profiles after the push and learning curves. Pure functions, no I/O."""
+J50, the paired McNemar test, step profiles after the push and their paired step errors, and learning
+curves. Pure functions, no I/O."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 from scipy.special import expit
-from scipy.stats import binomtest, norm
+from scipy.stats import binomtest, norm, wilcoxon
+from scipy.stats import t as t_dist
 
 Z95 = float(norm.ppf(0.975))
 MAX_UNIQUE_BINS = 12  # at most this many distinct impulses: one bin per value
@@ -16,6 +18,7 @@ EQUAL_WIDTH_BINS = 10
 SURVIVAL_LEVEL = 0.9  # "survived in >= 90 %" column of the summary table
 SETTLED_ERROR = 0.01  # m: a step-size error below 1 cm counts as back on reference
 SETTLED_MIN_SHARE = 0.5  # the steps "settled" looks at: those at least half of the pushes reach
+STEP_ERROR_SPANS = ((1, 3), (4, 9))  # steps after the push compared push by push: the capture steps, the return
 STEP_PHASE_BINS = 4  # J50 by where in the step the push came: quarters of the step
 
 
@@ -275,6 +278,42 @@ def steps_to_settle(profile: StepProfile, tol: float = SETTLED_ERROR,
         return 1 if k.size else None
     last = int(above[-1])
     return int(k[last + 1]) if last + 1 < k.size else None
+
+
+@dataclass(frozen=True)
+class PairedStepError:
+    """Two modes' sagittal step-size errors after the same pushes, over the pushes both survived with a step in
+    steps ``first_step`` .. ``last_step``: the mean over those pushes of each push's mean |error| (m) in the
+    span, and the difference second - first with its 95 % paired t interval and the two-sided Wilcoxon
+    signed-rank p (nan with fewer than two pushes)."""
+
+    first_step: int
+    last_step: int
+    pushes: int
+    first: float
+    second: float
+    difference: float
+    ci: tuple[float, float]
+    p_value: float
+
+
+def paired_step_error(first: dict, second: dict, spans=STEP_ERROR_SPANS) -> list[PairedStepError]:
+    """Per span of ``spans`` ((first step, last step), 1-based), :class:`PairedStepError`; ``first``/``second``:
+    {push key: (steps, 2) array as for :func:`step_profile`}."""
+    out = []
+    for lo, hi in spans:
+        keys = sorted(k for k in first.keys() & second.keys() if len(first[k]) >= lo and len(second[k]) >= lo)
+        a = np.array([np.mean(np.abs(first[k][lo - 1:hi, 0])) for k in keys])
+        b = np.array([np.mean(np.abs(second[k][lo - 1:hi, 0])) for k in keys])
+        d = b - a
+        ci, p = (float("nan"), float("nan")), float("nan")
+        if d.size >= 2:
+            half = float(t_dist.ppf(0.975, d.size - 1) * d.std(ddof=1) / np.sqrt(d.size))
+            ci = (float(d.mean()) - half, float(d.mean()) + half)
+            p = float(wilcoxon(d).pvalue) if np.any(d != 0) else 1.0
+        mean = (lambda x: float(x.mean()) if x.size else float("nan"))
+        out.append(PairedStepError(lo, hi, int(d.size), mean(a), mean(b), mean(d), ci, p))
+    return out
 
 
 def falls_by_repeat(fell: dict[tuple[int, int], bool]) -> dict[int, list[bool]]:
