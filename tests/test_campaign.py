@@ -301,7 +301,7 @@ def test_a_campaign_rerun_measures_the_same_pushes(tmp_path, private_config, tin
     for run, extra in (("a", ()), ("inproc", ("--in-process",))):
         out, env = tmp_path / run, campaign_env(private_config, tmp_path / run)
         env["BIPED_PARAMS"] = '{"cpg": {"step_freq": 3.0}}'  # the campaign hands its own tree: this one is unseen
-        proc = start_campaign(path, out, env, "--workers", "2", *extra)
+        proc = start_campaign(path, out, env, *extra)  # the file's two workers
         try:
             text, _ = proc.communicate(timeout=400)
             assert proc.returncode == 0, text
