@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import logging
 import shutil
@@ -136,25 +135,23 @@ def discard_cut_short(c: campaign_file.Campaign, store: ResultStore, modes: list
     trials nor a learning run's learner can go on identically, so it re-runs from its first push. One line
     per discarded block."""
     from interfaces import LEARNING_MODES
-    from orchestrator.protocol import block_parts
+    from orchestrator.protocol import block_parts, blocks
 
     lines = []
     stored = store.stored()
-    for mode in c.modes:
-        if modes is not None and mode not in modes:
+    planned = [p for p in campaign_file.plan(c) if modes is None or p.mode in modes]
+    for block in blocks(planned, c.workers):
+        mode, repeat = block.pushes[0].mode, block.pushes[0].repeat
+        indexes = {p.index for p in block.pushes}
+        kept = [stored[(mode, repeat, i)] for i in indexes if (mode, repeat, i) in stored]
+        valid, invalid = sum(kept), len(kept) - sum(kept)
+        if not kept or valid == len(indexes):
             continue
-        n = block_parts(mode, c.workers)
-        for repeat, part in itertools.product(range(c.repeats), range(n)):
-            indexes = range(part, c.push.count, n)
-            kept = [stored[key] for key in ((mode, repeat, i) for i in indexes) if key in stored]
-            valid, invalid = sum(kept), len(kept) - sum(kept)
-            if not kept or valid == len(indexes):
-                continue
-            what = "learning run" if mode in LEARNING_MODES else f"block {part} of {n}"
-            reason = (f"{what} cut short ({valid} of {len(indexes)} pushes valid, {invalid} invalid): it re-runs "
-                      "from its first push")
-            moved = store.discard_run(mode, repeat, reason, set(indexes))
-            lines.append(f"discarded {mode}/r{repeat}: {moved} stored pushes moved to discarded_pushes, {reason}")
+        what = "learning run" if mode in LEARNING_MODES else f"block {block.part} of {block_parts(mode, c.workers)}"
+        reason = (f"{what} cut short ({valid} of {len(indexes)} pushes valid, {invalid} invalid): it re-runs "
+                  "from its first push")
+        moved = store.discard_run(mode, repeat, reason, indexes)
+        lines.append(f"discarded {mode}/r{repeat}: {moved} stored pushes moved to discarded_pushes, {reason}")
     return lines
 
 

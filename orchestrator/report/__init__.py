@@ -79,9 +79,10 @@ def write_report(out_dir: Path) -> dict:
     for m, bins in by_phase.items():
         summary[m]["by_step_phase"] = [{"from": b.lo, "to": b.hi, "pushes": b.fit.n, "falls": b.fit.falls,
                                         **_j50_fields(b.fit)} for b in bins]
-    profiles = {m: step_profile(list(pushes[m].steps.values())) for m in modes if pushes[m].steps}
+    per_push = {m: list(pushes[m].steps.values()) for m in modes if pushes[m].steps}
+    profiles = {m: step_profile(steps) for m, steps in per_push.items()}
     for m, pr in profiles.items():
-        summary[m]["error_first3_mean"] = mean_error_first_steps(list(pushes[m].steps.values()))
+        summary[m]["error_first3_mean"] = mean_error_first_steps(per_push[m])
         summary[m]["steps_to_1cm"] = steps_to_settle(pr)
         summary[m]["per_step"] = {"n": pr.n.tolist(), "error_mean_m": _rounded(pr.err_mean, 4),
                                   "abs_error_m": _rounded(pr.abs_err_mean, 4),

@@ -148,7 +148,7 @@ def _rate(falls: int, pushes: int) -> str:
 
 def document(campaign: Campaign, db_name: str, summary: dict[str, dict], paired: dict[tuple[str, str], PairedFalls],
              by_phase: dict[str, list[PhaseBin]], profiles: dict[str, StepProfile], learning: dict[str, dict],
-             step_errors: dict[tuple[str, str], list[PairedStepError]] | None = None) -> str:
+             step_errors: dict[tuple[str, str], list[PairedStepError]]) -> str:
     """report.md. ``summary``: per mode in report order, as returned by ``write_report``; ``paired``,
     ``by_phase`` (fits per part of the step), ``profiles``, ``step_errors`` (paired per pair of modes) and
     ``learning`` (learning curves): the sections after Fig. 4, each left out if empty."""

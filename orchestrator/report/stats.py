@@ -311,9 +311,12 @@ def paired_step_error(first: dict, second: dict, spans=STEP_ERROR_SPANS) -> list
             half = float(t_dist.ppf(0.975, d.size - 1) * d.std(ddof=1) / np.sqrt(d.size))
             ci = (float(d.mean()) - half, float(d.mean()) + half)
             p = float(wilcoxon(d).pvalue) if np.any(d != 0) else 1.0
-        mean = (lambda x: float(x.mean()) if x.size else float("nan"))
-        out.append(PairedStepError(lo, hi, int(d.size), mean(a), mean(b), mean(d), ci, p))
+        out.append(PairedStepError(lo, hi, int(d.size), _mean(a), _mean(b), _mean(d), ci, p))
     return out
+
+
+def _mean(x: np.ndarray) -> float:
+    return float(x.mean()) if x.size else float("nan")
 
 
 def falls_by_repeat(fell: dict[tuple[int, int], bool]) -> dict[int, list[bool]]:
