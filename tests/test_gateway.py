@@ -4,8 +4,8 @@
 plain ``msgpack`` for the bodies, no project code. The reaction times asked of the watchdogs (Hold
 within 60 ms of a silent link, 40 ms of a dead controller) are measured by `biped bench gateway` with
 the default timeouts, and tests/test_gateway_core.py checks them on a simulated clock; here the
-gateway runs with 20-frame and 0.3 s timeouts, so that a loaded test machine does not trip them, and
-the tests check what happens."""
+gateway runs with 50-frame and 0.3 s timeouts, so that a loaded test machine (a controller descheduled for
+a fifth of a second) does not trip them, and the tests check what happens."""
 
 from __future__ import annotations
 
@@ -112,7 +112,7 @@ def gateway(bus):
     config, env, spawn = bus
     port = free_udp_port()
     env.update(BIPED_PLANT="gateway", BIPED_GATEWAY_LISTEN=f"127.0.0.1:{port}", BIPED_TIMING="realtime",
-               BIPED_GATEWAY_COMMAND_TIMEOUT_TICKS="20", BIPED_GATEWAY_LINK_TIMEOUT_S="0.3")
+               BIPED_GATEWAY_COMMAND_TIMEOUT_TICKS="50", BIPED_GATEWAY_LINK_TIMEOUT_S="0.3")
     spawn("-m", "orchestrator.cli", "service", "plant")
     admin = BusClient(config)
     events: list[SafetyEvent] = []
@@ -203,17 +203,18 @@ def test_watchdogs_hold_the_robot_and_only_a_reset_lets_it_walk_again(gateway):
 
     reset = time.monotonic()
     admin.session.put(keys.reset(config.robot), encode(Reset(tick=0, t=0.0, seed=3)))
-    robot.stream(1.0)
+    walking = wait_until(lambda: len(robot.since(reset, JOINT_TARGETS)) >= 50, 10.0)
+    health = admin.health(config.robot, "plant")
+    assert walking, (len(robot.since(reset, JOINT_TARGETS)), events, health.info, health.rejected)
     resets = robot.since(reset, ROBOT_RESET)
     assert resets and resets[0][2]["episode"] == 1 and robot.episode == 1
-    assert len(robot.since(reset, JOINT_TARGETS)) >= 50
-    assert admin.health(config.robot, "plant").info["state"] == "upright"
+    assert health.info["state"] == "upright", health.info
 
     motion.send_signal(signal.SIGKILL)  # the controllers die; the robot's frames go on
     killed = time.monotonic()
-    robot.stream(1.0)
+    robot.stream(1.5)
     holds = robot.since(killed, HOLD)
-    assert holds and holds[0][2]["reason"] == "command_timeout" and holds[0][0] - killed < 0.5
+    assert holds and holds[0][2]["reason"] == "command_timeout" and holds[0][0] - killed < 1.0
     assert wait_until(lambda: [e.kind for e in events] == ["link_lost", "command_timeout"], 10.0)
     trips = admin.health(config.robot, "plant").info["watchdog_trips"]
     assert trips == "command_timeout 1, link_lost 1"

@@ -118,6 +118,7 @@ def test_command_watchdog_holds_at_the_fourth_unanswered_frame_and_only_a_reset_
     link.walk(range(46, 50), episode=1)
     assert len(link.out.sent(JointTargets)) == sent + 4
     assert link.core.describe(0.5)["state"] == "upright" and link.core.trips == {"command_timeout": 1}
+    assert link.core.describe(0.5)["targets_dropped"] == "holding 21, stale 1"  # 16 held, 5 awaiting the Reset
 
 
 def test_link_watchdog_holds_within_its_timeout_and_frames_coming_back_do_not_end_it():

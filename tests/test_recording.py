@@ -24,7 +24,8 @@ from orchestrator.trial import PushSpec, run_trial
 from conftest import free_port
 
 REPO = Path(__file__).resolve().parents[1]
-SERVE_EXIT_S = 3.0  # s `biped view --serve` may take to close and exit after its --duration
+SERVE_CLOSE_S = 2.0  # s `biped view` may take to close the bus and the stream after its --duration (measured: 0.01)
+SERVE_EXIT_S = 10.0  # s `biped view --serve` may take to exit after its --duration (measured: 1 s idle, 3.8 s loaded)
 pytestmark = pytest.mark.integration
 
 #: the entities every recording of a stack with estimation, analytic and learning holds
@@ -176,8 +177,9 @@ def test_view_of_a_robot_that_sends_nothing_says_so_in_one_line(bus, tmp_path):
 
 
 def _serves_while_running_and_exits_after_its_duration(robot: str, env: dict, duration: float) -> None:
-    """`biped view --serve PORT --duration S` accepts TCP connections on PORT while it runs, and exits with code 0
-    at most SERVE_EXIT_S after S s from when it first accepted one."""
+    """`biped view --serve PORT --duration S` accepts TCP connections on PORT while it runs, records for S s (by its
+    own clock, closing included: at most SERVE_CLOSE_S more), and exits with code 0 at most SERVE_EXIT_S after S s
+    from when it first accepted one (a server that kept the process alive would not)."""
     port = free_port()
     served = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "view", "--robot", robot, "--serve", str(port),
                                "--duration", str(duration)], env=env, cwd=REPO, stdout=subprocess.PIPE,
@@ -199,7 +201,8 @@ def _serves_while_running_and_exits_after_its_duration(robot: str, env: dict, du
     exit_s = time.monotonic() - listening
     assert served.returncode == 0, stderr
     assert f"rerun --connect rerun+http://127.0.0.1:{port}/proxy" in stderr, stderr
-    assert json.loads(stdout)["frames"] > 0, stdout
+    summary = json.loads(stdout)
+    assert summary["frames"] > 0 and duration <= summary["wall_s"] <= duration + SERVE_CLOSE_S, stdout
     assert exit_s <= duration + SERVE_EXIT_S, f"exited {exit_s:.1f} s after it listened, for --duration {duration}"
 
 

@@ -255,6 +255,7 @@ class GatewayCore:
             "since_datagram_s": "" if self.frame_wall is None else f"{now - self.frame_wall:.3f}",
             "watchdog_trips": ", ".join(f"{k} {n}" for k, n in sorted(self.trips.items())) or "none",
             "clamped": str(self.clamped), "rate_limited": str(self.rate_limited),
+            "targets_dropped": ", ".join(f"{k} {n}" for k, n in sorted(self.dropped.items())) or "none",
             "datagrams_lost": str(self.sequence.lost), "pushes_forwarded": str(self.pushes_forwarded),
         }
 

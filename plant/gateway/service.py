@@ -8,7 +8,8 @@ a FallEvent on an IMU tilt past 45 degrees. The robot's clock drives the ticks: 
 realtime plant and nothing waits.
 
 Health (``biped status``): info holds the link's state (``GatewayCore.describe``: robot address,
-link, time since the last datagram, watchdog trips, clamps); malformed datagrams are decode errors
+link, time since the last datagram, watchdog trips, clamps, JointTargets not sent by reason: no_link,
+holding, stale); malformed datagrams are decode errors
 and foreign, out-of-order or misdirected ones rejections, both per source (``udp <host:port>``).
 
 Parameters (environment): BIPED_GATEWAY_LISTEN (host:port to bind, default 127.0.0.1:7600; a robot on
