@@ -128,6 +128,22 @@ def test_learner_starts_at_zero_and_learns_a_longer_step_where_it_leaned_forward
     assert dx > 0.01 and dy == 0.0 and dt == 0.0
 
 
+def test_timing_eta_sets_the_timing_instances_rate_and_leaves_the_footstep_ones_at_eta():
+    """The same pushed steps, once with timing_eta 4x eta: the sagittal offset is the same, the timing
+    offset (a sooner step, negative) 4x as large: one step from zero teaches eta G."""
+    learned = {}
+    for timing_eta in (None, 0.4):
+        learner = WalkLearner(LearnerParams(dimensions=("sagittal", "timing"), theta_source="com", eta=0.1,
+                                            timing_eta=timing_eta))
+        run_steps(learner, 6, 0.0, 0.0)
+        run_steps(learner, 1, 0.1, 0.5)
+        s = features(0.1, 0.5, 0.0, 0.0, "left", 0.2, (0.0, 0.0, 0.0), learner.params)
+        learned[timing_eta] = query(learner.models, s, learner.params)
+    (dx, _, dt), (dx_fast, _, dt_fast) = learned[None], learned[0.4]
+    assert dx > 0.005 and dx_fast == pytest.approx(dx, rel=1e-9)
+    assert dt < -0.005 and dt_fast == pytest.approx(4.0 * dt, rel=0.01)
+
+
 def test_quiet_steps_pull_the_learned_offset_back_to_zero():
     """A correction learned on pushed steps (|G| large) decays on quiet steps (|G| < quiet_band) seen at the
     same inputs, instead of being held there for ever (the update rule alone is an integrator)."""

@@ -33,7 +33,8 @@ Defaults: ``theta_source = "com"`` (the trunk pitch oscillates within every
 quiet step, so a push hardly stands out in it; the CoM state is the capture point
 itself); no phase input (one push then teaches the reaction for every phase);
 eta 0.5 with G and the offsets clipped at 0.15 m, so that the few steps between a
-push and a fall move W by a step correction of the size a push needs. The
+push and a fall move W by a step correction of the size a push needs; ``timing_eta``
+gives the timing instance a rate of its own (the footstep instances keep eta). The
 measurements behind them, and the inputs the Fig. 4/5 campaigns set instead
 (trunk angle and step phase), are in docs/experiments/learning.md. See
 gradient.py for the quiet-step relaxation.
@@ -118,6 +119,7 @@ class LearnerParams(Params):
     """The learner's parameters (units in the comments)."""
 
     eta: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] = 0.5  # learning rate of the update rule (1: W moves by G per step)
+    timing_eta: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] | None = None  # the timing instance's rate (None: eta)
     dimensions: tuple[Dimension, ...] = DIMENSIONS  # which instances learn (the others stay zero)
     theta_source: Literal["trunk", "com"] = "com"
     use_phase: bool = False  # step phase as a further input
@@ -258,7 +260,8 @@ class WalkLearner:
             else:
                 g = np.full(len(W), grads[name])
             grads[name] = float(np.mean(g))
-            Y = np.clip(W + p.eta * g, -limits[name], limits[name])
+            eta = p.timing_eta if name == "timing" and p.timing_eta is not None else p.eta
+            Y = np.clip(W + eta * g, -limits[name], limits[name])
             if not np.isfinite(Y).all():  # clip keeps NaN: a model that answers NaN is not taught more of it
                 self.rejected_steps += 1
                 continue
