@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from orchestrator.provenance import environment, environment_label
-from orchestrator.report import (choose_bins, fall_curve, fit_logistic, paired_falls, paired_step_error,
-                                 step_profile, steps_to_settle, wilson_interval, write_report)
+from orchestrator.report import (choose_bins, fall_curve, fit_logistic, paired_falls, paired_return,
+                                 paired_step_error, step_profile, steps_to_settle, wilson_interval, write_report)
+from orchestrator.report.stats import return_step
 from orchestrator.results import PushResult, ResultStore
 
 TRUE_J50 = {"analytic": 1.0, "learned": 3.0}  # N·s
@@ -337,3 +338,21 @@ def test_no_phase_section_without_phases_or_without_a_curve(tmp_path, case):
     summary = write_report(tmp_path)
     assert summary["analytic"]["falls"] == 10 and "by_step_phase" not in summary["analytic"]
     assert "By where in the step" not in Path(summary["report"]).read_text()
+
+
+def test_the_return_step_is_where_a_push_is_back_inside_the_walks_own_noise():
+    assert [return_step(np.array(e), 0.02) for e in ([0.0, 0.0], [0.05, 0.01, 0.0], [0.05, 0.0, -0.03], [0.03, 0.0, 0.01, 0.0])] \
+        == [1, 2, 4, 2]
+    rng = np.random.default_rng(3)
+
+    def push(capture_steps: int) -> np.ndarray:  # capture steps of 5 cm, then 1 cm of noise (|e| < 3 cm)
+        e = np.r_[np.full(capture_steps, 0.05), np.clip(rng.normal(0.0, 0.01, 9 - capture_steps), -0.03, 0.03)]
+        return np.c_[e, np.zeros(9)]
+
+    first = {(0, i): push(3) for i in range(40)}
+    second = {(0, i): push(2) for i in range(40)}
+    second[(0, 0)] = push(2)[:8]  # fewer than 9 steps: not compared
+    back = paired_return(first, second)
+    assert back.pushes == 39 and 0.01 < back.band < 0.03
+    assert 3.0 <= back.first < 5.0 and 2.0 <= back.second < back.first and back.sooner_second > 30 > 5 > back.sooner_first
+    assert back.ci[0] < back.difference < back.ci[1] < 0.0 and back.p_value < 1e-4

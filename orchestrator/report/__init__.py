@@ -16,15 +16,17 @@ from orchestrator.report import figures
 from orchestrator.report.data import ModePushes, read_campaign
 from orchestrator.report.figures import FIG4_NAME, FIG5_NAME, FIG6_NAME
 from orchestrator.report.markdown import REPORT_NAME, document
-from orchestrator.report.stats import (FallCurve, LogisticFit, PairedFalls, PairedStepError, StepProfile, choose_bins,
-                                       fall_curve, falls_by_repeat, fit_logistic, fits_by_step_phase,
+from orchestrator.report.stats import (FallCurve, LogisticFit, PairedFalls, PairedReturn, PairedStepError, StepProfile,
+                                       choose_bins, fall_curve, falls_by_repeat, fit_logistic, fits_by_step_phase,
                                        largest_survived_bin, learning_curve, mean_error_first_steps, paired_falls,
-                                       paired_step_error, step_profile, steps_to_settle, wilson_interval)
+                                       paired_return, paired_step_error, step_profile, steps_to_settle,
+                                       wilson_interval)
 from orchestrator.results import DB_NAME
 
-__all__ = ["FallCurve", "LogisticFit", "PairedFalls", "PairedStepError", "StepProfile", "choose_bins", "fall_curve",
-           "fit_logistic", "fits_by_step_phase", "largest_survived_bin", "learning_curve", "mean_error_first_steps",
-           "paired_falls", "paired_step_error", "step_profile", "steps_to_settle", "wilson_interval", "write_report"]
+__all__ = ["FallCurve", "LogisticFit", "PairedFalls", "PairedReturn", "PairedStepError", "StepProfile", "choose_bins",
+           "fall_curve", "fit_logistic", "fits_by_step_phase", "largest_survived_bin", "learning_curve",
+           "mean_error_first_steps", "paired_falls", "paired_return", "paired_step_error", "step_profile",
+           "steps_to_settle", "wilson_interval", "write_report"]
 
 MODE_ORDER = ("open_loop", "analytic", "learned", "learned_only")  # report order; other modes follow by name
 
@@ -60,6 +62,7 @@ def write_report(out_dir: Path) -> dict:
     pushes of each quarter of the step, if the pushes have phases and more than one impulse), error_first3_mean (m),
     steps_to_1cm, per_step (n, mean and mean |step-size error| in m, trunk pitch at step end in deg, per step
     after the push), step_error_vs_<previous mode with steps> (PairedStepError per span of steps, m),
+    return_vs_<previous mode with steps> (PairedReturn: the step each push is back inside the walk's own noise),
     learning_curve where they apply, and the paths "figure", "report", "fig5" and "fig6"
     (None if not drawn)."""
     out_dir = Path(out_dir)
@@ -90,6 +93,9 @@ def write_report(out_dir: Path) -> dict:
     step_errors = {(a, b): paired_step_error(pushes[a].steps, pushes[b].steps) for a, b in pairwise(profiles)}
     for (a, b), spans in step_errors.items():
         summary[b][f"step_error_vs_{a}"] = [dataclasses.asdict(span) for span in spans]
+    returns = {(a, b): paired_return(pushes[a].steps, pushes[b].steps) for a, b in pairwise(profiles)}
+    for (a, b), back in returns.items():
+        summary[b][f"return_vs_{a}"] = dataclasses.asdict(back)
     runs = {m: falls_by_repeat(pushes[m].fell_by_key()) for m in modes}
     learning = {m: learning_curve(r, falls_by_repeat(pushes[m].follows_by_key())) for m, r in runs.items()
                 if len(r) > 1}
@@ -106,7 +112,8 @@ def write_report(out_dir: Path) -> dict:
     if fig6:
         figures.learning_from_scratch(fig6, campaign.name, learning, colours)
     report = out_dir / REPORT_NAME
-    report.write_text(document(campaign, DB_NAME, summary, paired, by_phase, profiles, learning, step_errors),
+    report.write_text(document(campaign, DB_NAME, summary, paired, by_phase, profiles, learning, step_errors,
+                                returns),
                       encoding="utf-8")
     summary.update(figure=str(fig4), report=str(report), fig5=str(fig5) if fig5 else None,
                    fig6=str(fig6) if fig6 else None)

@@ -6,7 +6,8 @@ import numpy as np
 
 from orchestrator.report.data import Campaign
 from orchestrator.report.figures import FIG4_NAME, FIG5_NAME, FIG6_NAME
-from orchestrator.report.stats import PairedFalls, PairedStepError, PhaseBin, StepProfile
+from orchestrator.report.stats import (NOISE_QUANTILE, NOISE_STEPS, RETURN_STEPS, PairedFalls, PairedReturn,
+                                       PairedStepError, PhaseBin, StepProfile)
 
 REPORT_NAME = "report.md"
 
@@ -102,6 +103,22 @@ def _paired_step_error(step_errors: dict[tuple[str, str], list[PairedStepError]]
     return lines + [""]
 
 
+def _paired_return(returns: dict[tuple[str, str], PairedReturn]) -> list[str]:
+    lines = ["Back on the reference, push by push: a push's return step is the first step after it from which "
+             f"every step up to step {RETURN_STEPS} has a |step-size error| inside the walk's own step noise (the "
+             f"band: the {NOISE_QUANTILE:.0%} quantile of the |errors| of steps {NOISE_STEPS[0]}–{NOISE_STEPS[1]} "
+             "of both modes), 1 if all are; over the pushes both survived with that many steps: the mean return "
+             "step, the difference B − A with its 95 % interval (paired t), the pushes each mode was back from "
+             "sooner and the Wilcoxon p.", "",
+             "| modes (A vs B) | band (cm) | pushes | return step: A, B | B − A [95 % CI] | A sooner | B sooner | p |",
+             "|---|---:|---:|---:|---|---:|---:|---:|"]
+    for (a, b), r in returns.items():
+        lines.append(f"| {a} vs {b} | {_fmt(r.band * 100)} | {r.pushes} | {_fmt(r.first)}, {_fmt(r.second)} | "
+                     f"{_fmt(r.difference)} [{_fmt(r.ci[0])}, {_fmt(r.ci[1])}] | {r.sooner_first} | "
+                     f"{r.sooner_second} | {_fmt(r.p_value, '.2g')} |")
+    return lines + [""]
+
+
 def _learning(curves: dict[str, dict]) -> list[str]:
     lines = ["## Learning from scratch (Fig. 6)", "",
              "Each run (repeat) learns from zero; falls per push number over the runs. After the first survived "
@@ -148,10 +165,11 @@ def _rate(falls: int, pushes: int) -> str:
 
 def document(campaign: Campaign, db_name: str, summary: dict[str, dict], paired: dict[tuple[str, str], PairedFalls],
              by_phase: dict[str, list[PhaseBin]], profiles: dict[str, StepProfile], learning: dict[str, dict],
-             step_errors: dict[tuple[str, str], list[PairedStepError]]) -> str:
+             step_errors: dict[tuple[str, str], list[PairedStepError]],
+             returns: dict[tuple[str, str], PairedReturn]) -> str:
     """report.md. ``summary``: per mode in report order, as returned by ``write_report``; ``paired``,
-    ``by_phase`` (fits per part of the step), ``profiles``, ``step_errors`` (paired per pair of modes) and
-    ``learning`` (learning curves): the sections after Fig. 4, each left out if empty."""
+    ``by_phase`` (fits per part of the step), ``profiles``, ``step_errors`` and ``returns`` (paired per pair of
+    modes) and ``learning`` (learning curves): the sections after Fig. 4, each left out if empty."""
     lines = _header(campaign, db_name, summary)
     if campaign.exploration:
         lines += _exploration(campaign)
@@ -166,6 +184,8 @@ def document(campaign: Campaign, db_name: str, summary: dict[str, dict], paired:
         lines += _after_push(profiles, summary)
     if step_errors:
         lines += _paired_step_error(step_errors)
+    if returns:
+        lines += _paired_return(returns)
     if learning:
         lines += _learning(learning)
     return "\n".join(lines)

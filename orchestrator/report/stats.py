@@ -1,6 +1,6 @@
 """Statistics of a push campaign: binned fall probability with Wilson intervals, the Firth logistic fit and
-J50, the paired McNemar test, step profiles after the push and their paired step errors, and learning
-curves. Pure functions, no I/O."""
+J50, the paired McNemar test, step profiles after the push, their paired step errors and return steps, and
+learning curves. Pure functions, no I/O."""
 
 from __future__ import annotations
 
@@ -19,6 +19,9 @@ SURVIVAL_LEVEL = 0.9  # "survived in >= 90 %" column of the summary table
 SETTLED_ERROR = 0.01  # m: a step-size error below 1 cm counts as back on reference
 SETTLED_MIN_SHARE = 0.5  # the steps "settled" looks at: those at least half of the pushes reach
 STEP_ERROR_SPANS = ((1, 3), (4, 9))  # steps after the push compared push by push: the capture steps, the return
+RETURN_STEPS = 9  # a push's return step is read over steps 1..RETURN_STEPS after it
+NOISE_STEPS = (6, 9)  # the steps whose errors set the return band: the walk's own step noise, long after the push
+NOISE_QUANTILE = 0.99  # the return band: this quantile of |step-size error| over NOISE_STEPS
 STEP_PHASE_BINS = 4  # J50 by where in the step the push came: quarters of the step
 
 
@@ -306,13 +309,60 @@ def paired_step_error(first: dict, second: dict, spans=STEP_ERROR_SPANS) -> list
         a = np.array([np.mean(np.abs(first[k][lo - 1:hi, 0])) for k in keys])
         b = np.array([np.mean(np.abs(second[k][lo - 1:hi, 0])) for k in keys])
         d = b - a
-        ci, p = (float("nan"), float("nan")), float("nan")
-        if d.size >= 2:
-            half = float(t_dist.ppf(0.975, d.size - 1) * d.std(ddof=1) / np.sqrt(d.size))
-            ci = (float(d.mean()) - half, float(d.mean()) + half)
-            p = float(wilcoxon(d).pvalue) if np.any(d != 0) else 1.0
+        ci, p = _paired_test(d)
         out.append(PairedStepError(lo, hi, int(d.size), _mean(a), _mean(b), _mean(d), ci, p))
     return out
+
+
+@dataclass(frozen=True)
+class PairedReturn:
+    """Two modes' return to the reference after the same pushes (the pushes both survived with RETURN_STEPS
+    steps): a push's return step is the first step from which every step up to RETURN_STEPS has a |step-size
+    error| inside ``band`` (m; NOISE_QUANTILE of the |errors| of both modes over NOISE_STEPS, the walk's own
+    step noise), 1 if all are. Means over the pushes, the difference second - first (steps) with its 95 %
+    paired t interval, how many pushes each mode returned from sooner, and the two-sided Wilcoxon
+    signed-rank p (nan with fewer than two pushes)."""
+
+    band: float
+    pushes: int
+    first: float
+    second: float
+    difference: float
+    ci: tuple[float, float]
+    sooner_first: int
+    sooner_second: int
+    p_value: float
+
+
+def return_step(errors: np.ndarray, band: float) -> int:
+    """First step (1-based) from which every |error| of ``errors`` (m) is inside ``band`` (m); len + 1 if the
+    last is not."""
+    outside = np.flatnonzero(~(np.abs(errors) < band))
+    return 1 if outside.size == 0 else int(outside[-1]) + 2
+
+
+def paired_return(first: dict, second: dict) -> PairedReturn:
+    """:class:`PairedReturn` of two modes' steps (``first``/``second`` as for :func:`paired_step_error`)."""
+    keys = sorted(k for k in first.keys() & second.keys()
+                  if len(first[k]) >= RETURN_STEPS and len(second[k]) >= RETURN_STEPS)
+    lo, hi = NOISE_STEPS
+    noise = np.abs([e for k in keys for steps in (first[k], second[k]) for e in steps[lo - 1:hi, 0]])
+    band = float(np.quantile(noise, NOISE_QUANTILE)) if noise.size else float("nan")
+    a = np.array([return_step(first[k][:RETURN_STEPS, 0], band) for k in keys])
+    b = np.array([return_step(second[k][:RETURN_STEPS, 0], band) for k in keys])
+    d = b - a
+    ci, p = _paired_test(d)
+    return PairedReturn(band, int(d.size), _mean(a), _mean(b), _mean(d), ci, int(np.sum(a < b)), int(np.sum(b < a)), p)
+
+
+def _paired_test(d: np.ndarray) -> tuple[tuple[float, float], float]:
+    """Paired differences ``d``: their mean's 95 % t interval and the two-sided Wilcoxon signed-rank p (nan with
+    fewer than two; p = 1 if all are 0)."""
+    if d.size < 2:
+        return (float("nan"), float("nan")), float("nan")
+    half = float(t_dist.ppf(0.975, d.size - 1) * d.std(ddof=1) / np.sqrt(d.size))
+    p = float(wilcoxon(d).pvalue) if np.any(d != 0) else 1.0
+    return (float(d.mean()) - half, float(d.mean()) + half), p
 
 
 def _mean(x: np.ndarray) -> float:
