@@ -345,14 +345,14 @@ def test_the_return_step_is_where_a_push_is_back_inside_the_walks_own_noise():
         == [1, 2, 4, 2]
     rng = np.random.default_rng(3)
 
-    def push(capture_steps: int) -> np.ndarray:  # capture steps of 5 cm, then 1 cm of noise (|e| < 3 cm)
-        e = np.r_[np.full(capture_steps, 0.05), np.clip(rng.normal(0.0, 0.01, 9 - capture_steps), -0.03, 0.03)]
+    def push(capture_steps: int) -> np.ndarray:  # capture steps of 5 cm, then the walk's noise (|e| < 1 cm)
+        e = np.r_[np.full(capture_steps, 0.05), rng.uniform(-0.01, 0.01, 9 - capture_steps)]
         return np.c_[e, np.zeros(9)]
 
     first = {(0, i): push(3) for i in range(40)}
     second = {(0, i): push(2) for i in range(40)}
     second[(0, 0)] = push(2)[:8]  # fewer than 9 steps: not compared
     back = paired_return(first, second)
-    assert back.pushes == 39 and 0.01 < back.band < 0.03
-    assert 3.0 <= back.first < 5.0 and 2.0 <= back.second < back.first and back.sooner_second > 30 > 5 > back.sooner_first
+    assert back.pushes == 39 and 0.0095 < back.band < 0.01  # the 99 % quantile of the first mode's noise
+    assert 5.0 > back.first >= 3.0 and back.first - 0.5 > back.second >= 2.0 and back.sooner_second > 30 > 5 > back.sooner_first
     assert back.ci[0] < back.difference < back.ci[1] < 0.0 and back.p_value < 1e-4

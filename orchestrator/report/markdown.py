@@ -106,10 +106,10 @@ def _paired_step_error(step_errors: dict[tuple[str, str], list[PairedStepError]]
 def _paired_return(returns: dict[tuple[str, str], PairedReturn]) -> list[str]:
     lines = ["Back on the reference, push by push: a push's return step is the first step after it from which "
              f"every step up to step {RETURN_STEPS} has a |step-size error| inside the walk's own step noise (the "
-             f"band: the {NOISE_QUANTILE:.0%} quantile of the |errors| of steps {NOISE_STEPS[0]}–{NOISE_STEPS[1]} "
-             "of both modes), 1 if all are; over the pushes both survived with that many steps: the mean return "
-             "step, the difference B − A with its 95 % interval (paired t), the pushes each mode was back from "
-             "sooner and the Wilcoxon p.", "",
+             f"band: the {NOISE_QUANTILE * 100:.0f} % quantile of mode A's |errors| over steps "
+             f"{NOISE_STEPS[0]}–{NOISE_STEPS[1]}, against which B is measured too), 1 if all are; over the pushes "
+             "both survived with that many steps: the mean return step, the difference B − A with its 95 % "
+             "interval (paired t), the pushes each mode was back from sooner and the Wilcoxon p.", "",
              "| modes (A vs B) | band (cm) | pushes | return step: A, B | B − A [95 % CI] | A sooner | B sooner | p |",
              "|---|---:|---:|---:|---|---:|---:|---:|"]
     for (a, b), r in returns.items():

@@ -318,10 +318,10 @@ def paired_step_error(first: dict, second: dict, spans=STEP_ERROR_SPANS) -> list
 class PairedReturn:
     """Two modes' return to the reference after the same pushes (the pushes both survived with RETURN_STEPS
     steps): a push's return step is the first step from which every step up to RETURN_STEPS has a |step-size
-    error| inside ``band`` (m; NOISE_QUANTILE of the |errors| of both modes over NOISE_STEPS, the walk's own
-    step noise), 1 if all are. Means over the pushes, the difference second - first (steps) with its 95 %
-    paired t interval, how many pushes each mode returned from sooner, and the two-sided Wilcoxon
-    signed-rank p (nan with fewer than two pushes)."""
+    error| inside ``band`` (m; NOISE_QUANTILE of the first mode's |errors| over NOISE_STEPS: its walk's own
+    step noise, against which the second mode is measured too), 1 if all are. Means over the pushes, the
+    difference second - first (steps) with its 95 % paired t interval, how many pushes each mode returned
+    from sooner, and the two-sided Wilcoxon signed-rank p (nan with fewer than two pushes)."""
 
     band: float
     pushes: int
@@ -346,7 +346,7 @@ def paired_return(first: dict, second: dict) -> PairedReturn:
     keys = sorted(k for k in first.keys() & second.keys()
                   if len(first[k]) >= RETURN_STEPS and len(second[k]) >= RETURN_STEPS)
     lo, hi = NOISE_STEPS
-    noise = np.abs([e for k in keys for steps in (first[k], second[k]) for e in steps[lo - 1:hi, 0]])
+    noise = np.abs([e for k in keys for e in first[k][lo - 1:hi, 0]])
     band = float(np.quantile(noise, NOISE_QUANTILE)) if noise.size else float("nan")
     a = np.array([return_step(first[k][:RETURN_STEPS, 0], band) for k in keys])
     b = np.array([return_step(second[k][:RETURN_STEPS, 0], band) for k in keys])
