@@ -341,8 +341,8 @@ def test_no_phase_section_without_phases_or_without_a_curve(tmp_path, case):
 
 
 def test_the_return_step_is_where_a_push_is_back_inside_the_walks_own_noise():
-    assert [return_step(np.array(e), 0.02) for e in ([0.0, 0.0], [0.05, 0.01, 0.0], [0.05, 0.0, -0.03], [0.03, 0.0, 0.01, 0.0])] \
-        == [1, 2, 4, 2]
+    errors = ([0.0, 0.0], [0.05, 0.01, 0.0], [0.05, 0.0, -0.03], [0.03, 0.0, 0.01, 0.0])
+    assert [return_step(np.array(e), 0.02) for e in errors] == [1, 2, 4, 2]
     rng = np.random.default_rng(3)
 
     def push(capture_steps: int) -> np.ndarray:  # capture steps of 5 cm, then the walk's noise (|e| < 1 cm)
@@ -354,5 +354,6 @@ def test_the_return_step_is_where_a_push_is_back_inside_the_walks_own_noise():
     second[(0, 0)] = push(2)[:8]  # fewer than 9 steps: not compared
     back = paired_return(first, second)
     assert back.pushes == 39 and 0.0095 < back.band < 0.01  # the 99 % quantile of the first mode's noise
-    assert 5.0 > back.first >= 3.0 and back.first - 0.5 > back.second >= 2.0 and back.sooner_second > 30 > 5 > back.sooner_first
+    assert 5.0 > back.first >= 3.0 and back.first - 0.5 > back.second >= 2.0
+    assert back.sooner_second > 30 > 5 > back.sooner_first
     assert back.ci[0] < back.difference < back.ci[1] < 0.0 and back.p_value < 1e-4

@@ -216,6 +216,7 @@ def test_only_the_plant_role_declares_the_plants_liveliness_and_health(secure_bu
     token = plant.liveliness().declare_token(keys.alive(ROBOT, "plant"))
     health = plant.declare_queryable(keys.health(ROBOT, "plant"), lambda q: q.reply(q.key_expr, b"real"))
     assert wait_until(lambda: "plant" in admin.alive(ROBOT), 5.0)
+
     def answers() -> list[bytes]:
         return [r.ok.payload.to_bytes() for r in admin.session.get(keys.health(ROBOT, "plant"), timeout=2.0) if r.ok]
     assert wait_until(lambda: answers() == [b"real"], 10.0, every=0.2), answers()

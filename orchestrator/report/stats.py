@@ -276,11 +276,8 @@ def steps_to_settle(profile: StepProfile, tol: float = SETTLED_ERROR,
     least ``min_share`` of the pushes reach count (the window ends mid-step for some pushes)."""
     reached = profile.n >= min_share * (profile.n[0] if profile.n.size else 0)
     k, err = profile.k[reached], profile.abs_err_mean[reached]
-    above = np.flatnonzero(~(err < tol))
-    if above.size == 0:
-        return 1 if k.size else None
-    last = int(above[-1])
-    return int(k[last + 1]) if last + 1 < k.size else None
+    back = return_step(err, tol)
+    return int(k[back - 1]) if back <= k.size else None
 
 
 @dataclass(frozen=True)
