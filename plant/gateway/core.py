@@ -38,6 +38,11 @@ MAX_SOURCES = 32  # distinct sources counted by name; the rest are counted as "o
 STALE_TICKS = 2  # JointTargets more than this many ticks behind the robot's last frame are dropped
 
 
+def _counts(counter: collections.Counter[str]) -> str:
+    """A counter as health info: "kind n, kind n" by kind, or "none"."""
+    return ", ".join(f"{k} {n}" for k, n in sorted(counter.items())) or "none"
+
+
 class GatewaySettingsError(ValueError):
     """A BIPED_GATEWAY_* variable that cannot be used, or a listen address that cannot be bound."""
 
@@ -253,9 +258,9 @@ class GatewayCore:
             "episode": "" if self.frame is None else str(self.frame.episode),
             "robot": "" if self.robot is None else f"{self.robot[0]}:{self.robot[1]}",
             "since_datagram_s": "" if self.frame_wall is None else f"{now - self.frame_wall:.3f}",
-            "watchdog_trips": ", ".join(f"{k} {n}" for k, n in sorted(self.trips.items())) or "none",
+            "watchdog_trips": _counts(self.trips),
             "clamped": str(self.clamped), "rate_limited": str(self.rate_limited),
-            "targets_dropped": ", ".join(f"{k} {n}" for k, n in sorted(self.dropped.items())) or "none",
+            "targets_dropped": _counts(self.dropped),
             "datagrams_lost": str(self.sequence.lost), "pushes_forwarded": str(self.pushes_forwarded),
         }
 
